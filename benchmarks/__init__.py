@@ -1,0 +1,1 @@
+"""Built-in benchmark suites (``*.toml``) and speed benchmarks (``speed.py``)."""

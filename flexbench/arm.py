@@ -1,0 +1,553 @@
+"""Elastic-joint arm models: the naming contract, MJCF loading, parameter overrides, n-link builder.
+
+Naming contract (joint ``i`` counts from 1), used by every model, by the plant, the nominal model and
+the recording:
+
+=================  ==========================================================================
+``link{i}``        hinge joint and body of link ``i`` (link angle ``theta_i``, rad)
+``rotor{i}``       hinge joint and body of motor rotor ``i`` (motor angle ``phi_i``, rad)
+``spring{i}``      fixed tendon ``L = phi_i - theta_i`` with stiffness ``k_i = 1/eps_i`` (N m/rad)
+``motor{i}``       actuator: torque on ``rotor{i}`` (N m), its ``ctrlrange`` the torque limit
+``tip{i}``         site at the tip of link ``i`` (optional; needed to override lengths or add a payload)
+=================  ==========================================================================
+
+Both angles of joint ``i`` are measured relative to link ``i-1``. The spring torque ``k(phi - theta)``
+acts with ``+`` on the link and ``-`` on the rotor. Positions in rad, torques in N m, SI elsewhere.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from .errors import ModelError
+
+__all__ = [
+    "JointParams",
+    "ArmOverrides",
+    "ArmModel",
+    "OVERRIDE_KEYS",
+    "builtin_models",
+    "model_path",
+    "load_spec",
+    "apply_overrides",
+    "build_chain",
+    "compile_arm",
+    "load_arm",
+    "DEFAULT_CHAIN_JOINT",
+    "fast_index",
+]
+
+_CHAIN_RE = re.compile(r"^chain:(\d+)$")
+
+
+# --------------------------------------------------------------------------------------------------
+# Parameters
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class JointParams:
+    """Physical parameters of one elastic joint and the link it drives (SI units).
+
+    Attributes
+    ----------
+    link_mass : float
+        Link mass m (kg).
+    link_length : float
+        Distance from the joint axis to the link tip l (m).
+    link_com : float
+        Distance from the joint axis to the link's centre of mass (m).
+    link_inertia : float
+        Link inertia about its centre of mass, about the joint axis (kg m^2).
+    link_damping : float
+        Viscous friction at the link hinge B_l (N m s/rad).
+    rotor_inertia : float
+        Rotor inertia about its axis J_m (kg m^2).
+    rotor_damping : float
+        Viscous friction at the rotor hinge B_m (N m s/rad).
+    rotor_mass : float
+        Rotor mass (kg), carried at the tip of the previous link.
+    eps : float
+        Joint compliance eps = 1/k (rad/(N m)).
+    torque_limit : float
+        Motor torque limit (N m), symmetric.
+    """
+
+    link_mass: float
+    link_length: float
+    link_com: float
+    link_inertia: float
+    link_damping: float
+    rotor_inertia: float
+    rotor_damping: float
+    rotor_mass: float
+    eps: float
+    torque_limit: float
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ModelError(f"joint parameter {f.name}={v!r}: must be a finite number")
+        for name in ("link_mass", "link_length", "rotor_inertia", "rotor_mass", "eps", "torque_limit"):
+            if getattr(self, name) <= 0:
+                raise ModelError(f"joint parameter {name}={getattr(self, name)!r}: must be > 0")
+        for name in ("link_inertia", "link_damping", "rotor_damping", "link_com"):
+            if getattr(self, name) < 0:
+                raise ModelError(f"joint parameter {name}={getattr(self, name)!r}: must be >= 0")
+
+
+#: Per-joint parameters of the links of the ``chain:N`` generator (a 0.5 m, 1 kg rod per joint).
+DEFAULT_CHAIN_JOINT = JointParams(
+    link_mass=1.0, link_length=0.5, link_com=0.25, link_inertia=1.0 * 0.5**2 / 12,
+    link_damping=0.1, rotor_inertia=0.2, rotor_damping=0.5, rotor_mass=0.5, eps=0.01,
+    torque_limit=100.0,
+)
+
+_PER_JOINT = ("eps", "link_mass", "link_length", "link_damping", "rotor_inertia", "rotor_damping",
+              "torque_limit")
+_POSITIVE = {"eps", "link_mass", "link_length", "rotor_inertia", "torque_limit"}
+#: Keys accepted in a scenario's ``[plant]`` / ``[nominal]`` tables, besides ``model``.
+OVERRIDE_KEYS = _PER_JOINT + ("gravity", "payload")
+
+
+def _check_number(key: str, v: object, positive: bool) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ModelError(f"override {key}={v!r}: must be a number")
+    v = float(v)
+    if not math.isfinite(v):
+        raise ModelError(f"override {key}={v!r}: must be finite")
+    if positive and v <= 0:
+        raise ModelError(f"override {key}={v!r}: must be > 0")
+    if not positive and v < 0:
+        raise ModelError(f"override {key}={v!r}: must be >= 0")
+    return v
+
+
+@dataclass(frozen=True)
+class ArmOverrides:
+    """Run-time changes to a model's physical parameters (SI units).
+
+    Each per-joint field is ``None`` (keep the model's value), a number (all joints) or a tuple with
+    one value per joint. ``eps`` is the compliance 1/k (rad/(N m)); masses in kg, lengths in m,
+    damping in N m s/rad, ``rotor_inertia`` J_m in kg m^2, ``torque_limit`` in N m, ``gravity`` the
+    magnitude of g (m/s^2, along -z), ``payload`` a point mass at the tip of the last link (kg).
+    Changing a link's mass scales its inertia with it; changing its length scales the link
+    geometry, centre of mass and inertia as for a rod (mass kept).
+    """
+
+    eps: float | tuple[float, ...] | None = None
+    link_mass: float | tuple[float, ...] | None = None
+    link_length: float | tuple[float, ...] | None = None
+    link_damping: float | tuple[float, ...] | None = None
+    rotor_inertia: float | tuple[float, ...] | None = None
+    rotor_damping: float | tuple[float, ...] | None = None
+    torque_limit: float | tuple[float, ...] | None = None
+    gravity: float | None = None
+    payload: float | None = None
+
+    def __post_init__(self) -> None:
+        for key in _PER_JOINT:
+            v = getattr(self, key)
+            if v is None:
+                continue
+            if isinstance(v, (list, tuple)):
+                if len(v) == 0:
+                    raise ModelError(f"override {key}=[]: give a number or one value per joint")
+                vals = tuple(_check_number(key, x, key in _POSITIVE) for x in v)
+                object.__setattr__(self, key, vals)
+            else:
+                object.__setattr__(self, key, _check_number(key, v, key in _POSITIVE))
+        for key in ("gravity", "payload"):
+            v = getattr(self, key)
+            if v is not None:
+                object.__setattr__(self, key, _check_number(key, v, positive=False))
+
+    @classmethod
+    def from_mapping(cls, values: dict, where: str = "overrides") -> "ArmOverrides":
+        """Build from a mapping of override keys; unknown keys are an error naming ``where``."""
+        unknown = sorted(set(values) - set(OVERRIDE_KEYS))
+        if unknown:
+            raise ModelError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(OVERRIDE_KEYS)}")
+        return cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in values.items()})
+
+    def merged(self, other: "ArmOverrides") -> "ArmOverrides":
+        """``self`` with the fields that ``other`` sets replaced by ``other``'s."""
+        changes = {f.name: getattr(other, f.name) for f in dataclasses.fields(other)
+                   if getattr(other, f.name) is not None}
+        return dataclasses.replace(self, **changes)
+
+    def as_dict(self) -> dict:
+        """The fields that are set, as a plain dict (tuples kept)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+                if getattr(self, f.name) is not None}
+
+
+# --------------------------------------------------------------------------------------------------
+# Loading
+# --------------------------------------------------------------------------------------------------
+
+
+def builtin_models() -> dict[str, str]:
+    """Names of the shipped models with a one-line description each (plus the ``chain:N`` builder)."""
+    out = {}
+    for entry in sorted(resources.files("flexbench.models").iterdir(), key=lambda p: p.name):
+        if entry.name.endswith(".xml"):
+            out[entry.name[:-4]] = _first_comment_line(entry.read_text())
+    out["chain:N"] = "planar chain of N elastic joints from the MjSpec builder (flexbench.arm.build_chain)"
+    return out
+
+
+def _first_comment_line(text: str) -> str:
+    m = re.search(r"<!--\s*(.*?)\n", text, re.S)
+    return m.group(1).strip() if m else ""
+
+
+def model_path(name_or_path: str | Path) -> Path:
+    """Path of a shipped model by name (``single_link``, ``two_link``) or of a user's MJCF file."""
+    s = str(name_or_path)
+    if not s.endswith(".xml") and "/" not in s:
+        entry = resources.files("flexbench.models") / f"{s}.xml"
+        if entry.is_file():
+            return Path(str(entry))
+        allowed = ", ".join(builtin_models())
+        raise ModelError(f"unknown model {s!r}; allowed: {allowed}, or a path to an MJCF .xml file")
+    p = Path(s)
+    if not p.is_file():
+        raise ModelError(f"{p}: MJCF file not found")
+    return p
+
+
+def load_spec(model: str | Path) -> mujoco.MjSpec:
+    """Load a model into an MjSpec: a shipped name, ``chain:N``, or a path to an MJCF file."""
+    m = _CHAIN_RE.match(str(model))
+    if m:
+        n = int(m.group(1))
+        if not 1 <= n <= 20:
+            raise ModelError(f"model {model!r}: N must be between 1 and 20")
+        return build_chain([DEFAULT_CHAIN_JOINT] * n, name=f"chain{n}")
+    path = model_path(model)
+    try:
+        return mujoco.MjSpec.from_file(str(path))
+    except Exception as exc:  # MuJoCo raises ValueError with the parser's message
+        raise ModelError(f"{path}: malformed MJCF: {_one_line(exc)}") from None
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
+
+
+def _n_joints(spec: mujoco.MjSpec, where: str) -> int:
+    n = 0
+    while spec.actuator(f"motor{n + 1}") is not None:
+        n += 1
+    if n == 0:
+        raise ModelError(f"{where}: no actuator 'motor1'; the naming contract needs link{{i}}, rotor{{i}}, "
+                         "spring{i} and motor{i} for each joint i = 1..n")
+    return n
+
+
+def _check_contract(spec: mujoco.MjSpec, n: int, where: str) -> None:
+    for i in range(1, n + 1):
+        for kind, name in (("joint", f"link{i}"), ("joint", f"rotor{i}"), ("body", f"link{i}"),
+                           ("body", f"rotor{i}"), ("tendon", f"spring{i}")):
+            if getattr(spec, kind)(name) is None:
+                raise ModelError(f"{where}: missing {kind} {name!r} (naming contract: link{{i}}, rotor{{i}}, "
+                                 f"spring{{i}}, motor{{i}} for i = 1..{n})")
+        for name in (f"link{i}", f"rotor{i}"):
+            if spec.joint(name).type != mujoco.mjtJoint.mjJNT_HINGE:
+                raise ModelError(f"{where}: joint {name!r} must be a hinge")
+        act = spec.actuator(f"motor{i}")
+        if act.trntype != mujoco.mjtTrn.mjTRN_JOINT or act.target != f"rotor{i}":
+            raise ModelError(f"{where}: actuator 'motor{i}' must act on joint 'rotor{i}' "
+                             f"(found target {act.target!r})")
+
+
+def _per_joint(overrides: ArmOverrides, key: str, n: int) -> list[float] | None:
+    v = getattr(overrides, key)
+    if v is None:
+        return None
+    if isinstance(v, tuple):
+        if len(v) != n:
+            raise ModelError(f"override {key}: {len(v)} values given for a model with {n} joints")
+        return list(v)
+    return [v] * n
+
+
+def _scale_link_length(spec: mujoco.MjSpec, body: mujoco.MjsBody, i: int, length: float, where: str) -> None:
+    tip = spec.site(f"tip{i}")
+    if tip is None:
+        raise ModelError(f"{where}: override link_length needs the site 'tip{i}' at the tip of link {i}")
+    old = float(np.linalg.norm(tip.pos))
+    if old <= 0:
+        raise ModelError(f"{where}: site 'tip{i}' is on the joint axis; cannot scale link {i}")
+    s = length / old
+    body.ipos = np.asarray(body.ipos) * s
+    body.inertia = np.asarray(body.inertia) * s * s  # a rod: I_com = m l^2 / 12 scales with l^2
+    for child in body.bodies:
+        child.pos = np.asarray(child.pos) * s
+    for site in body.sites:
+        site.pos = np.asarray(site.pos) * s
+    for geom in body.geoms:
+        if np.all(np.isfinite(geom.fromto)) and np.any(geom.fromto != 0):
+            geom.fromto = np.asarray(geom.fromto) * s
+        else:
+            geom.pos = np.asarray(geom.pos) * s
+
+
+def apply_overrides(spec: mujoco.MjSpec, overrides: ArmOverrides, where: str = "model") -> None:
+    """Change ``spec``'s physical parameters in place (see :class:`ArmOverrides`)."""
+    n = _n_joints(spec, where)
+    _check_contract(spec, n, where)
+    values = {key: _per_joint(overrides, key, n) for key in _PER_JOINT}
+    for i in range(1, n + 1):
+        link, rotor = spec.body(f"link{i}"), spec.body(f"rotor{i}")
+        if values["eps"] is not None:
+            spec.tendon(f"spring{i}").stiffness[0] = 1.0 / values["eps"][i - 1]
+        if values["link_damping"] is not None:
+            spec.joint(f"link{i}").damping[0] = values["link_damping"][i - 1]
+        if values["rotor_damping"] is not None:
+            spec.joint(f"rotor{i}").damping[0] = values["rotor_damping"][i - 1]
+        if values["link_length"] is not None:
+            _require_inertial(link, f"link{i}", "link_length", where)
+            _scale_link_length(spec, link, i, values["link_length"][i - 1], where)
+        if values["link_mass"] is not None:
+            _require_inertial(link, f"link{i}", "link_mass", where)
+            s = values["link_mass"][i - 1] / link.mass
+            link.mass = values["link_mass"][i - 1]
+            link.inertia = np.asarray(link.inertia) * s
+        if values["rotor_inertia"] is not None:
+            _require_inertial(rotor, f"rotor{i}", "rotor_inertia", where)
+            # Scale the whole principal inertia so that the moment about the rotor's axis becomes J_m
+            # (replacing that moment alone could break A + B >= C).
+            axis = np.abs(np.asarray(spec.joint(f"rotor{i}").axis))
+            k = int(np.argmax(axis))
+            inertia = np.asarray(rotor.inertia, dtype=float)
+            rotor.inertia = inertia * (values["rotor_inertia"][i - 1] / inertia[k])
+        if values["torque_limit"] is not None:
+            act = spec.actuator(f"motor{i}")
+            lim = values["torque_limit"][i - 1]
+            act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            act.ctrlrange = [-lim, lim]
+    if overrides.gravity is not None:
+        spec.option.gravity = [0.0, 0.0, -overrides.gravity]
+    if overrides.payload:
+        tip = spec.site(f"tip{n}")
+        if tip is None:
+            raise ModelError(f"{where}: override payload needs the site 'tip{n}' at the tip of the last link")
+        last = spec.body(f"link{n}")
+        payload = last.add_body(name="payload", pos=np.asarray(tip.pos), ipos=[0, 0, 0], mass=overrides.payload,
+                                inertia=[1e-9, 1e-9, 1e-9], explicitinertial=True)
+        payload.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.05, 0, 0], contype=0, conaffinity=0,
+                         mass=0, rgba=[0.9, 0.8, 0.1, 1])
+
+
+def _require_inertial(body: mujoco.MjsBody, name: str, key: str, where: str) -> None:
+    if not body.explicitinertial or body.mass <= 0:
+        raise ModelError(f"{where}: override {key} needs an explicit <inertial> (mass, diaginertia) "
+                         f"on body {name!r}")
+    if np.isfinite(body.fullinertia[0]):
+        raise ModelError(f"{where}: override {key} needs diaginertia, not fullinertia, on body {name!r}")
+
+
+# --------------------------------------------------------------------------------------------------
+# The n-link builder
+# --------------------------------------------------------------------------------------------------
+
+
+def build_chain(joints: Sequence[JointParams], *, gravity: float = 9.8, timestep: float = 1e-3,
+                name: str = "chain") -> mujoco.MjSpec:
+    """MjSpec of a planar chain of elastic joints in the vertical x-z plane (all hinge axes +y).
+
+    Link ``i`` and rotor ``i`` are both children of link ``i-1`` (the world for ``i = 1``), placed at
+    its tip, so rotor ``i`` is carried by link ``i-1`` with the full rotor-link inertial coupling.
+    ``theta = 0`` hangs down. Integrator RK4 at ``timestep`` (s). Follows the naming contract.
+    """
+    if len(joints) == 0:
+        raise ModelError("build_chain: at least one joint is needed")
+    spec = mujoco.MjSpec()
+    spec.modelname = name
+    spec.compiler.degree = False
+    spec.compiler.autolimits = True
+    spec.option.timestep = timestep
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    spec.option.gravity = [0.0, 0.0, -gravity]
+    parent, pos = spec.worldbody, [0.0, 0.0, 0.0]
+    for i, p in enumerate(joints, 1):
+        link = parent.add_body(name=f"link{i}", pos=pos, mass=p.link_mass, ipos=[0, 0, -p.link_com],
+                               inertia=[p.link_inertia, p.link_inertia, 1e-6], explicitinertial=True)
+        link.add_joint(name=f"link{i}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0],
+                       damping=[p.link_damping, 0, 0])
+        link.add_geom(name=f"link{i}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                      fromto=[0, 0, 0, 0, 0, -p.link_length], size=[0.05 * min(1.0, p.link_length), 0, 0],
+                      contype=0, conaffinity=0, mass=0, rgba=[0.2, 0.5, 0.8, 1])
+        link.add_site(name=f"tip{i}", pos=[0, 0, -p.link_length])
+        rotor = parent.add_body(name=f"rotor{i}", pos=pos, mass=p.rotor_mass, ipos=[0, 0, 0],
+                                inertia=[p.rotor_inertia] * 3, explicitinertial=True)
+        rotor.add_joint(name=f"rotor{i}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0],
+                        damping=[p.rotor_damping, 0, 0])
+        r = 0.16 * min(1.0, p.link_length)  # drawn beside the link (y < 0); geometry has no mass
+        rotor.add_geom(name=f"rotor{i}", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                       fromto=[0, -0.9 * r, 0, 0, -0.3 * r, 0], size=[r, 0, 0],
+                       contype=0, conaffinity=0, mass=0, rgba=[0.8, 0.4, 0.2, 1])
+        tendon = spec.add_tendon(name=f"spring{i}", stiffness=[1.0 / p.eps, 0, 0], springlength=[0, 0])
+        tendon.wrap_joint(f"rotor{i}", 1.0)
+        tendon.wrap_joint(f"link{i}", -1.0)
+        spec.add_actuator(name=f"motor{i}", target=f"rotor{i}", trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                          gear=[1, 0, 0, 0, 0, 0], ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE,
+                          ctrlrange=[-p.torque_limit, p.torque_limit])
+        parent, pos = link, [0.0, 0.0, -p.link_length]
+    return spec
+
+
+# --------------------------------------------------------------------------------------------------
+# The compiled arm
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(eq=False)
+class ArmModel:
+    """A compiled arm with the index arrays of the naming contract.
+
+    Attributes
+    ----------
+    model : mujoco.MjModel
+    n : int
+        Number of elastic joints.
+    theta_qpos, phi_qpos, theta_dof, phi_dof : ndarray of int, shape (n,)
+        Addresses of the link and rotor hinges in ``qpos`` and ``qvel``.
+    actuators, tendons, link_bodies, rotor_bodies, tip_sites : ndarray of int, shape (n,)
+        Ids of ``motor{i}``, ``spring{i}``, ``link{i}``, ``rotor{i}`` and ``tip{i}`` (-1 if absent).
+    source : str
+        Where the model came from (name or path), for messages.
+    """
+
+    model: mujoco.MjModel
+    n: int
+    theta_qpos: np.ndarray
+    phi_qpos: np.ndarray
+    theta_dof: np.ndarray
+    phi_dof: np.ndarray
+    actuators: np.ndarray
+    tendons: np.ndarray
+    link_bodies: np.ndarray
+    rotor_bodies: np.ndarray
+    tip_sites: np.ndarray
+    source: str = ""
+    params: dict = field(default_factory=dict)
+
+    @property
+    def stiffness(self) -> np.ndarray:
+        """Spring stiffness k_i = 1/eps_i (N m/rad), shape (n,)."""
+        return self.model.tendon_stiffness[self.tendons].copy()
+
+    @property
+    def eps(self) -> np.ndarray:
+        """Compliance eps_i = 1/k_i (rad/(N m)), shape (n,)."""
+        return 1.0 / self.stiffness
+
+    @property
+    def torque_limit(self) -> np.ndarray:
+        """Upper torque limit per motor (N m), ``inf`` where the actuator is unlimited, shape (n,)."""
+        lim = self.model.actuator_ctrlrange[self.actuators, 1].copy()
+        lim[~self.model.actuator_ctrllimited[self.actuators].astype(bool)] = np.inf
+        return lim
+
+
+def compile_arm(spec: mujoco.MjSpec, source: str = "model") -> ArmModel:
+    """Compile ``spec`` and look up the naming contract's elements (raises ModelError)."""
+    n = _n_joints(spec, source)
+    _check_contract(spec, n, source)
+    try:
+        model = spec.compile()
+    except Exception as exc:
+        raise ModelError(f"{source}: MJCF does not compile: {_one_line(exc)}") from None
+    jid = lambda name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)  # noqa: E731
+    links = np.array([jid(f"link{i}") for i in range(1, n + 1)])
+    rotors = np.array([jid(f"rotor{i}") for i in range(1, n + 1)])
+    name2id = lambda obj, fmt: np.array(  # noqa: E731
+        [mujoco.mj_name2id(model, obj, fmt.format(i)) for i in range(1, n + 1)])
+    tendons = name2id(mujoco.mjtObj.mjOBJ_TENDON, "spring{}")
+    arm = ArmModel(
+        model=model, n=n,
+        theta_qpos=model.jnt_qposadr[links].copy(), phi_qpos=model.jnt_qposadr[rotors].copy(),
+        theta_dof=model.jnt_dofadr[links].copy(), phi_dof=model.jnt_dofadr[rotors].copy(),
+        actuators=name2id(mujoco.mjtObj.mjOBJ_ACTUATOR, "motor{}"), tendons=tendons,
+        link_bodies=name2id(mujoco.mjtObj.mjOBJ_BODY, "link{}"),
+        rotor_bodies=name2id(mujoco.mjtObj.mjOBJ_BODY, "rotor{}"),
+        tip_sites=name2id(mujoco.mjtObj.mjOBJ_SITE, "tip{}"), source=source,
+    )
+    _check_springs(arm)
+    arm.params = _read_params(arm)
+    return arm
+
+
+def _check_springs(arm: ArmModel) -> None:
+    m = arm.model
+    for i in range(arm.n):
+        t = arm.tendons[i]
+        adr, num = m.tendon_adr[t], m.tendon_num[t]
+        wraps = {(int(m.wrap_objid[adr + j]), float(m.wrap_prm[adr + j])) for j in range(num)}
+        link_j = m.dof_jntid[arm.theta_dof[i]]
+        rotor_j = m.dof_jntid[arm.phi_dof[i]]
+        if wraps != {(int(rotor_j), 1.0), (int(link_j), -1.0)} or m.tendon_lengthspring[t, 0] != 0:
+            raise ModelError(f"{arm.source}: tendon 'spring{i + 1}' must be a fixed tendon rotor{i + 1}:+1, "
+                             f"link{i + 1}:-1 with springlength 0")
+        if m.tendon_stiffness[t] <= 0:
+            raise ModelError(f"{arm.source}: tendon 'spring{i + 1}' needs a stiffness > 0 (k = 1/eps)")
+
+
+def _read_params(arm: ArmModel) -> dict:
+    """Effective per-joint parameters of the compiled model (for results columns and docs)."""
+    m = arm.model
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, M)
+    tips = [float(np.linalg.norm(m.site_pos[s])) if s >= 0 else float("nan") for s in arm.tip_sites]
+    return {
+        "eps": arm.eps.tolist(),
+        "link_mass": m.body_mass[arm.link_bodies].tolist(),
+        "link_length": tips,
+        "link_damping": m.dof_damping[arm.theta_dof].tolist(),
+        "rotor_inertia": M[arm.phi_dof, arm.phi_dof].tolist(),
+        "rotor_damping": m.dof_damping[arm.phi_dof].tolist(),
+        "torque_limit": arm.torque_limit.tolist(),
+        "gravity": float(np.linalg.norm(m.opt.gravity)),
+        "payload": float(m.body_mass[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "payload")])
+        if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "payload") >= 0 else 0.0,
+    }
+
+
+def fast_index(idx: np.ndarray) -> slice | np.ndarray:
+    """``idx`` as an equivalent slice when it is an arithmetic progression (numpy indexes a slice
+    several times faster than an index array), else ``idx`` itself."""
+    idx = np.asarray(idx, dtype=int)
+    if len(idx) == 1:
+        return slice(int(idx[0]), int(idx[0]) + 1)
+    step = int(idx[1] - idx[0])
+    if step != 0 and np.all(np.diff(idx) == step):
+        stop = int(idx[-1]) + step
+        return slice(int(idx[0]), stop if stop >= 0 else None, step)
+    return idx
+
+
+def load_arm(model: str | Path, overrides: ArmOverrides | None = None) -> ArmModel:
+    """Load ``model`` (name, ``chain:N`` or MJCF path), apply ``overrides`` and compile it."""
+    spec = load_spec(model)
+    source = str(model)
+    if overrides is not None:
+        apply_overrides(spec, overrides, where=source)
+    arm = compile_arm(spec, source=source)
+    # Divergence is detected and recorded by the plant: never let MuJoCo silently reset the state.
+    arm.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
+    return arm

@@ -1,0 +1,251 @@
+"""The ``flexbench`` command line: list, run, view, identify, report, compare.
+
+Only this module prints for the user and exits. Bad input (a file, key, value, controller name,
+import path, output location) ends with one line on stderr naming it and exit code 2; an
+interrupted run exits 130 with the finished episodes kept.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+from .errors import FlexbenchError
+
+__all__ = ["main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage by default)
+        self.exit(2, f"flexbench: error: {message}\n")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="flexbench", description="Benchmark of controllers for elastic-joint robot arms.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub.add_parser("list", help="models, controllers with their parameters, built-in suites")
+    r = sub.add_parser("run", help="run a suite (built-in name or TOML file)")
+    r.add_argument("suite", help="built-in suite name (see `flexbench list`) or path to a suite .toml")
+    r.add_argument("--out", help="output directory (default: results/<suite>)")
+    r.add_argument("--controllers", help="comma-separated controllers to run instead of the suite's")
+    r.add_argument("--seed", type=int, help="suite seed (episode seeds derive from it)")
+    r.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
+    r.add_argument("--executor", default="process", help="process (default), serial or ray")
+    r.add_argument("--address", help="address of an existing Ray cluster (with --executor ray)")
+    r.add_argument("--resume", metavar="DIR", help="complete the run in DIR: only the missing episodes run")
+    r.add_argument("--max-episodes", type=int, default=5000, help="refuse larger suites without --yes")
+    r.add_argument("--yes", action="store_true", help="run a suite larger than --max-episodes")
+    r.add_argument("--no-recording", action="store_true", help="skip the Rerun recording")
+    v = sub.add_parser("view", help="open a run directory or .rrd file in the Rerun viewer")
+    v.add_argument("path", help="run directory or .rrd file")
+    v.add_argument("--scenario", help="only this scenario (writes DIR/<suite>.<scenario>.rrd and opens it)")
+    i = sub.add_parser("identify", help="hammer-test identification of the shaping filter on a model")
+    i.add_argument("model", help="model name (see `flexbench list`), chain:N, or MJCF path")
+    i.add_argument("--eps", type=float, help="joint compliance eps = 1/k of the plant (rad/(N m))")
+    i.add_argument("--noise", type=float, default=1e-4, help="std of the theta measurement noise (rad)")
+    i.add_argument("--seed", type=int, default=0, help="seed of the measurement noise")
+    i.add_argument("--out", default="results/identify", help="output directory (default: results/identify)")
+    rp = sub.add_parser("report", help="regenerate report.md and figures of a run directory from its results")
+    rp.add_argument("dir")
+    c = sub.add_parser("compare", help="change of each metric between two run directories")
+    c.add_argument("dir_a", help="baseline run directory")
+    c.add_argument("dir_b", help="run directory to compare against the baseline")
+    return p
+
+
+# -- commands ----------------------------------------------------------------------------------
+
+
+def _cmd_list(args) -> int:
+    from .arm import builtin_models
+    from .config import field_docs
+    from .controllers import registry
+    from .scenario import builtin_suites
+
+    print("Models:")
+    for name, desc in builtin_models().items():
+        print(f"  {name:14s} {desc}")
+    print("\nControllers (parameters with defaults):")
+    for name, cls in sorted(registry().items()):
+        doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+        print(f"  {name:14s} {doc}")
+        for fname, tname, default in field_docs(cls.Params):
+            print(f"      {fname} = {default!r}  ({tname})")
+    print("\nSuites:")
+    for name, desc in builtin_suites().items():
+        print(f"  {name:14s} {desc}")
+    return 0
+
+
+class _Progress:
+    """A progress bar on a terminal, plain periodic lines otherwise (CI logs)."""
+
+    def __init__(self, stream=sys.stderr, every: float = 10.0) -> None:
+        self.stream = stream
+        self.tty = stream.isatty()
+        self.every = every
+        self.t0 = time.monotonic()
+        self.last = -1e9
+        self.start_done: int | None = None
+
+    def __call__(self, done: int, total: int, failures: int) -> None:
+        now = time.monotonic()
+        if self.start_done is None:
+            self.start_done = done
+        ran = done - self.start_done
+        rate = ran / (now - self.t0) if now > self.t0 and ran else 0.0
+        eta = (total - done) / rate if rate else float("nan")
+        eta_s = f"{eta:,.0f} s" if eta == eta else "?"
+        if self.tty:
+            width = 30
+            fill = int(width * done / max(total, 1))
+            self.stream.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {done}/{total} episodes, "
+                              f"{failures} failed, ETA {eta_s}   ")
+            if done == total:
+                self.stream.write("\n")
+            self.stream.flush()
+        elif now - self.last >= self.every or done == total:
+            self.stream.write(f"progress: {done}/{total} episodes, {failures} failed, ETA {eta_s}\n")
+            self.stream.flush()
+            self.last = now
+
+
+def _print_table(rows) -> None:
+    from .report import aggregate
+
+    aggs = aggregate(rows)
+    head = f"{'scenario':14s} {'controller':14s} {'finished':>8s} {'rms_error':>10s} {'max_error':>10s} " \
+           f"{'max_after':>10s} {'resid_osc':>10s} {'peak_tau':>9s} {'us/step':>8s}"
+    print(head)
+    print("-" * len(head))
+    for a in aggs:
+        f = lambda k: a[f"{k}_mean"]  # noqa: E731
+        num = lambda x, w=10: f"{x:>{w}.3g}" if x == x else f"{'—':>{w}s}"  # noqa: E731
+        print(f"{a['scenario'][:14]:14s} {a['controller'][:14]:14s} {a['n_ok']:>4d}/{a['n']:<3d} "
+              f"{num(f('rms_error'))} {num(f('max_error'))} {num(f('max_error_after_motion'))} "
+              f"{num(f('residual_oscillation'))} {num(f('peak_torque'), 9)} {num(f('compute_us_mean'), 8)}")
+
+
+def _cmd_run(args) -> int:
+    from .runner import run_suite, validate_episode_count
+    from .scenario import load_suite
+
+    controllers = None
+    if args.controllers is not None:
+        controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+        if not controllers:
+            raise _Usage("--controllers: give at least one controller name")
+    if args.jobs < 1:
+        raise _Usage(f"--jobs {args.jobs}: must be >= 1")
+    suite = load_suite(args.suite, seed=args.seed, controllers=controllers)
+    validate_episode_count(suite, args.max_episodes, args.yes)
+    out = Path(args.resume or args.out or Path("results") / suite.name)
+    print(f"suite {suite.name}: {len(suite.scenarios)} scenario(s) x {len(suite.controllers)} controller(s) x "
+          f"{suite.seeds} seed(s) = {suite.n_episodes} episodes -> {out}", flush=True)
+    t0 = time.perf_counter()
+    res = run_suite(suite, out, jobs=args.jobs, executor=args.executor, address=args.address,
+                    resume=args.resume is not None, progress=_Progress(), record=not args.no_recording)
+    if res.interrupted:
+        print(f"interrupted: {len(res.rows)} of {suite.n_episodes} episodes are in {out}; finish with "
+              f"`flexbench run {args.suite} --resume {out}`", file=sys.stderr)
+        return 130
+    _print_table(res.rows)
+    files = ["results.csv", "results.json", "results.parquet"]
+    if not args.no_recording:
+        files.append(f"{suite.name}.rrd")
+    files.append("report.md")
+    print(f"\n{res.n_run} episode(s) run in {time.perf_counter() - t0:.1f} s; wrote "
+          + ", ".join(str(out / f) for f in files if (out / f).exists()))
+    return 0
+
+
+def _cmd_view(args) -> int:
+    from .recording import open_viewer
+
+    path = Path(args.path)
+    if args.scenario:
+        from .recording import write_scenario_recording
+
+        path = write_scenario_recording(path, args.scenario)
+    print(open_viewer(path))
+    return 0
+
+
+def _cmd_identify(args) -> int:
+    from .arm import ArmOverrides, load_arm
+    from .identify import IdentificationSpec, identify
+    from .measurement import MeasurementSpec
+    from .nominal import NominalModel
+    from .report import identification_figures
+    from .results import atomic_write_text
+    from .runner import check_output_dir
+
+    import json
+
+    import numpy as np
+
+    if args.eps is not None and not args.eps > 0:
+        raise _Usage(f"--eps {args.eps}: must be > 0")
+    if not args.noise >= 0:
+        raise _Usage(f"--noise {args.noise}: must be >= 0")
+    overrides = ArmOverrides(eps=args.eps) if args.eps is not None else ArmOverrides()
+    arm = load_arm(args.model, overrides)
+    nominal = NominalModel(load_arm(args.model, overrides))
+    out = check_output_dir(Path(args.out))
+    result = identify(arm, nominal, MeasurementSpec(("theta",), args.noise), arm.model.opt.timestep,
+                      np.zeros(arm.n), IdentificationSpec(seed=args.seed))
+    data = result.to_dict()
+    data["_meta"] = {"model": args.model, "eps": arm.eps.tolist(), "noise_std": args.noise, "seed": args.seed,
+                     "units": {"omega_n": "rad/s", "zeta": "-", "q": "rad^2/s^7", "b": "rad/(N m s^4)"}}
+    atomic_write_text(out / "identify.json", json.dumps(data, indent=1) + "\n")
+    figs = identification_figures(result, out)
+    sf = result.shaping
+    for j in range(sf.n):
+        print(f"joint {j + 1}: omega_n = {sf.omega_n[j]:.5g} rad/s, zeta = {sf.zeta[j]:.4g}, q = {sf.q[j]:.4g}, "
+              f"b = {sf.b[j]:.5g}")
+    print(f"wrote {out / 'identify.json'}, " + ", ".join(str(p) for p in figs))
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from .report import write_report
+
+    print(f"wrote {write_report(Path(args.dir))}")
+    return 0
+
+
+def _cmd_compare(args) -> int:
+    from .compare import compare_runs
+
+    print(compare_runs(Path(args.dir_a), Path(args.dir_b)))
+    return 0
+
+
+class _Usage(FlexbenchError):
+    pass
+
+
+_COMMANDS = {"list": _cmd_list, "run": _cmd_run, "view": _cmd_view, "identify": _cmd_identify,
+             "report": _cmd_report, "compare": _cmd_compare}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``flexbench`` command; returns the exit code."""
+    args = _parser().parse_args(argv)
+    try:
+        return _COMMANDS[args.command](args)
+    except FlexbenchError as exc:
+        print(f"flexbench: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("flexbench: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

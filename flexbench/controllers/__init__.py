@@ -1,0 +1,39 @@
+"""Controllers: the interface, the registry and the built-in controllers.
+
+Built-in names: ``rigid``, ``pd-gravity``, ``slow``, ``composite``, ``stochastic``.
+"""
+
+from .base import (
+    ENTRY_POINT_GROUP,
+    Context,
+    Controller,
+    NoParams,
+    make_controller,
+    register,
+    registry,
+    resolve_controller,
+)
+from .composite import CompositeController, CompositeParams
+from .pd_gravity import PDGravityController, PDGravityParams
+from .slow import RigidController, SlowController, SlowParams
+from .stochastic import StochasticController, StochasticParams
+
+__all__ = [
+    "ENTRY_POINT_GROUP",
+    "Context",
+    "Controller",
+    "NoParams",
+    "make_controller",
+    "register",
+    "registry",
+    "resolve_controller",
+    "RigidController",
+    "SlowController",
+    "SlowParams",
+    "PDGravityController",
+    "PDGravityParams",
+    "CompositeController",
+    "CompositeParams",
+    "StochasticController",
+    "StochasticParams",
+]

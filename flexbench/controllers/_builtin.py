@@ -1,0 +1,3 @@
+"""Imports the built-in controllers so that they register themselves."""
+
+from . import composite, pd_gravity, slow, stochastic  # noqa: F401

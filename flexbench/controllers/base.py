@@ -1,0 +1,241 @@
+"""The controller interface, the context a controller is given, and the controller registry.
+
+A controller sees only what a real one would: at :meth:`Controller.reset` a :class:`Context` with the
+nominal model (the *assumed* arm), the control period, the measurement layout and a seeded
+Generator; then at every control instant :meth:`Controller.step` gets the time, the measurement
+vector ``y`` and the reference ``ref`` (``ref[j]`` the j-th derivative of theta_d, shape (5, n)) and
+returns the motor torque, shape (n,), in N m. It never sees the plant's MjData or true parameters.
+
+Controllers are found by registry name (``rigid``, ``slow``, ...), by an import path
+``package.module:ClassName``, or through the entry-point group ``flexbench.controllers``.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import importlib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from importlib import metadata
+from types import SimpleNamespace
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..config import from_mapping
+from ..errors import ParameterError, RegistryError
+from ..measurement import MeasurementLayout
+from ..nominal import NominalModel
+
+__all__ = [
+    "Context",
+    "Controller",
+    "NoParams",
+    "register",
+    "registry",
+    "resolve_controller",
+    "make_controller",
+    "ENTRY_POINT_GROUP",
+]
+
+ENTRY_POINT_GROUP = "flexbench.controllers"
+
+
+@dataclass(frozen=True)
+class Context:
+    """What a controller knows when an episode starts.
+
+    Attributes
+    ----------
+    nominal : NominalModel
+        The arm as the controller assumes it to be (its own MuJoCo model and data).
+    dt : float
+        Control period (s).
+    layout : MeasurementLayout
+        Channels of ``y`` and their declared noise levels.
+    n_joints : int
+    rng : numpy.random.Generator
+        The controller's own seeded random stream.
+    n_steps : int
+        Number of control instants in the episode.
+    ref0 : ndarray, shape (5, n)
+        The reference at t = 0 (where the arm starts, at rest).
+    identify : callable or None
+        ``identify()`` runs the hammer-impact identification experiment on the real arm (once per
+        scenario, cached) and returns its :class:`~flexbench.estimation.shaping.ShapingFilter`; it
+        gives the controller the experiment's result, never the plant.
+    """
+
+    nominal: NominalModel
+    dt: float
+    layout: MeasurementLayout
+    n_joints: int
+    rng: np.random.Generator
+    n_steps: int
+    ref0: np.ndarray
+    identify: Callable[[], Any] | None = None
+
+
+@dataclass(frozen=True)
+class NoParams:
+    """A controller without parameters."""
+
+
+class Controller(abc.ABC):
+    """Base class of all controllers; subclass it and implement :meth:`reset` and :meth:`step`.
+
+    Class attributes
+    ----------------
+    Params : dataclass type
+        Frozen dataclass of the controller's parameters, all with defaults.
+    requires : tuple of str
+        Measurement channels the controller needs (checked at reset).
+    """
+
+    Params: ClassVar[type] = NoParams
+    requires: ClassVar[tuple[str, ...]] = ("theta",)
+    name: ClassVar[str] = ""
+
+    def __init__(self, params: Any = None) -> None:
+        self.params = self.Params() if params is None else params
+        #: Flat telemetry buffer (or None), updated in place by :meth:`step`, recorded by the harness.
+        self.telemetry: np.ndarray | None = None
+        #: ``name -> slice`` into :attr:`telemetry`.
+        self.telemetry_slices: dict[str, slice] = {}
+
+    @abc.abstractmethod
+    def reset(self, context: Context) -> None:
+        """Prepare for a new episode (design gains, initialise estimators)."""
+
+    @abc.abstractmethod
+    def step(self, t: float, y: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        """Torque for this control instant.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        y : ndarray, shape (n_y,)
+            Measurement (layout in the context).
+        ref : ndarray, shape (5, n)
+            theta_d and its first four derivatives (rad/s^j).
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            Motor torque (N m).
+        """
+
+    # -- helpers for subclasses ------------------------------------------------------------
+
+    def check_channels(self, layout: MeasurementLayout) -> None:
+        """Raise ParameterError if a channel in :attr:`requires` is not measured."""
+        missing = [c for c in self.requires if not layout.has(c)]
+        if missing:
+            raise ParameterError(f"controller {self.name or type(self).__name__!r} needs the measurement "
+                                 f"channel(s) {', '.join(missing)}; the scenario measures "
+                                 f"{', '.join(layout.channels)}")
+
+    def declare_telemetry(self, **widths: int) -> SimpleNamespace:
+        """Allocate :attr:`telemetry` with the named signals; returns writable views, one per name."""
+        total = sum(widths.values())
+        self.telemetry = np.zeros(total)
+        self.telemetry_slices = {}
+        views = {}
+        i = 0
+        for key, w in widths.items():
+            self.telemetry_slices[key] = slice(i, i + w)
+            views[key] = self.telemetry[i:i + w]
+            i += w
+        return SimpleNamespace(**views)
+
+
+# -- the registry ------------------------------------------------------------------------------
+
+_REGISTRY: dict[str, type[Controller]] = {}
+
+
+def register(name: str) -> Callable[[type[Controller]], type[Controller]]:
+    """Class decorator: register a controller under ``name`` (a duplicate name is an error)."""
+
+    def deco(cls: type[Controller]) -> type[Controller]:
+        if name in _REGISTRY and _REGISTRY[name] is not cls:
+            raise RegistryError(f"controller name {name!r} is already registered by {_REGISTRY[name].__module__}")
+        if not (isinstance(cls, type) and issubclass(cls, Controller)):
+            raise RegistryError(f"{cls!r} is not a flexbench Controller subclass")
+        cls.name = name
+        _REGISTRY[name] = cls
+        return cls
+
+    return deco
+
+
+def _entry_points() -> dict[str, metadata.EntryPoint]:
+    return {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def registry() -> dict[str, type[Controller]]:
+    """All controllers by name: the built-in ones and those of installed entry points."""
+    from . import _builtin  # noqa: F401  (registers the built-in controllers)
+
+    out = dict(_REGISTRY)
+    for name, ep in _entry_points().items():
+        if name not in out:
+            try:
+                out[name] = _check_class(ep.load(), f"entry point {name!r} ({ep.value})")
+            except RegistryError:
+                continue
+    return out
+
+
+def _check_class(obj: Any, where: str) -> type[Controller]:
+    if not (isinstance(obj, type) and issubclass(obj, Controller)):
+        raise RegistryError(f"{where} is not a flexbench Controller subclass")
+    if not obj.name:
+        obj.name = where
+    return obj
+
+
+def resolve_controller(spec: str) -> type[Controller]:
+    """The controller class for a registry name, ``package.module:ClassName`` or entry-point name."""
+    from . import _builtin  # noqa: F401
+
+    if spec in _REGISTRY:
+        return _REGISTRY[spec]
+    if ":" in spec:
+        module_name, _, attr = spec.partition(":")
+        try:
+            module = importlib.import_module(module_name)
+        except Exception as exc:
+            raise RegistryError(f"controller {spec!r}: cannot import module {module_name!r} "
+                                f"({type(exc).__name__}: {exc})") from None
+        obj = getattr(module, attr, None)
+        if obj is None:
+            raise RegistryError(f"controller {spec!r}: module {module_name!r} has no attribute {attr!r}")
+        cls = _check_class(obj, f"controller {spec!r}")
+        if cls.name == f"controller {spec!r}":
+            cls.name = spec
+        return cls
+    eps = _entry_points()
+    if spec in eps:
+        try:
+            obj = eps[spec].load()
+        except Exception as exc:
+            raise RegistryError(f"controller {spec!r}: entry point {eps[spec].value!r} fails to load "
+                                f"({type(exc).__name__}: {exc})") from None
+        cls = _check_class(obj, f"entry point {spec!r}")
+        cls.name = cls.name if cls.name != f"entry point {spec!r}" else spec
+        return cls
+    allowed = ", ".join(sorted(set(_REGISTRY) | set(eps)))
+    raise RegistryError(f"unknown controller {spec!r}; allowed: {allowed}, or an import path "
+                        "package.module:ClassName")
+
+
+def make_controller(spec: str, params: Mapping[str, Any] | None = None) -> Controller:
+    """Instantiate a controller with its parameters dataclass built from ``params``."""
+    cls = resolve_controller(spec)
+    Params = cls.Params
+    if not dataclasses.is_dataclass(Params):
+        raise RegistryError(f"controller {spec!r}: Params must be a dataclass")
+    return cls(from_mapping(Params, params or {}, where=f"controllers.{spec}"))

@@ -1,0 +1,135 @@
+"""Spong's slow control tau_s = tau_s0 + E tau_s1 (equations (14), (17), (19)-(21)), for n joints.
+
+With ``e = theta - theta_d`` and the reduced closed loop ``theta'' = v = theta_d'' - L_p e - L_v e'``:
+
+* (17) ``tau_s0 = (J_l + J_m) v + n(theta, theta') + B_m theta'``, the rigid computed torque
+  (equivalently ``-G^-1 (F - theta_d'' + L_p e + L_v e')`` with ``G = (J_l + J_m)^-1``);
+* (14) ``psi_s0 = J_l v + n(theta, theta')``, the elastic torque on the slow manifold;
+* (21) ``tau_s1 = B_m psi_s0' + J_m psi_s0''``, with the derivatives taken along the reduced closed
+  loop, i.e. with the E terms of (19)-(20) neglected. Then ``tau_s0 + E tau_s1`` is the motor's
+  inverse dynamics for ``phi = theta + E psi_s0``.
+
+The derivatives of psi_s0 use the nominal model's inverse dynamics along the 4th-order Taylor path
+of the reduced closed loop (theta, theta', v, v', v'' at the current instant), differenced with a
+step ``h``; the path's derivatives are exact, so the error is the O(h^2) of central differences.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..nominal import NominalModel
+
+__all__ = ["SlowLaw", "check_hurwitz"]
+
+
+def check_hurwitz(lp: np.ndarray, lv: np.ndarray, where: str = "slow gains") -> None:
+    """Raise ParameterError unless every ``s^2 + lv_i s + lp_i`` is Hurwitz (lp_i > 0 and lv_i > 0)."""
+    for i, (p, v) in enumerate(zip(lp, lv), 1):
+        if not (math.isfinite(p) and math.isfinite(v) and p > 0 and v > 0):
+            roots = np.roots([1.0, v, p]) if math.isfinite(p) and math.isfinite(v) else "undefined"
+            raise ParameterError(f"{where}: s^2 + {v:g} s + {p:g} (joint {i}) is not Hurwitz (roots {roots}); "
+                                 "need lp > 0 and lv > 0")
+
+
+def per_joint(value: float | tuple[float, ...], n: int, name: str) -> np.ndarray:
+    """A scalar or per-joint parameter as an array of shape (n,)."""
+    if isinstance(value, tuple):
+        if len(value) != n:
+            raise ParameterError(f"{name}: {len(value)} values for a model with {n} joints")
+        return np.asarray(value, dtype=float)
+    return np.full(n, float(value))
+
+
+@dataclass
+class SlowTerms:
+    """The parts of the last slow control, each shape (n,): torques in N m, psi_s0' in N m/s,
+    ``v`` the commanded reduced-model acceleration in rad/s^2."""
+
+    tau_s0: np.ndarray
+    eps_tau_s1: np.ndarray
+    psi_s0: np.ndarray
+    psi_s0_dot: np.ndarray
+    v: np.ndarray
+
+
+def _taylor_rows(h: float) -> np.ndarray:
+    """Rows giving (theta, theta', theta'') at s = +h and s = -h from [theta, theta', v, v', v'']."""
+    rows = []
+    for s in (h, -h):
+        rows += [[1, s, s**2 / 2, s**3 / 6, s**4 / 24],
+                 [0, 1, s, s**2 / 2, s**3 / 6],
+                 [0, 0, 1, s, s**2 / 2]]
+    return np.array(rows)
+
+
+class SlowLaw:
+    """tau_s = tau_s0 + E tau_s1 for the nominal model.
+
+    Parameters
+    ----------
+    nominal : NominalModel
+    lp, lv : ndarray, shape (n,)
+        Diagonal gains L_p (1/s^2) and L_v (1/s) of the reduced error dynamics
+        ``e'' + L_v e' + L_p e = 0``; each ``s^2 + lv_i s + lp_i`` must be Hurwitz.
+    corrective : bool
+        Add the corrective term E tau_s1 (False gives the rigid computed torque tau_s0 alone).
+    h : float
+        Time step of the central differences for psi_s0' and psi_s0'' (s).
+    """
+
+    def __init__(self, nominal: NominalModel, lp: np.ndarray, lv: np.ndarray, corrective: bool = True,
+                 h: float = 2e-4) -> None:
+        check_hurwitz(lp, lv)
+        self.nominal = nominal
+        self.lp = np.asarray(lp, dtype=float)
+        self.lv = np.asarray(lv, dtype=float)
+        self.corrective = corrective
+        self.h = float(h)
+        n = nominal.n
+        J_m, B_m, eps = nominal.J_m, nominal.B_m, nominal.eps
+        self._J_m, self._B_m = J_m, B_m
+        lp, lv = self.lp, self.lv
+        # Along the reduced closed loop e2 = -L_p e - L_v e1 (e_k the k-th derivative of e), the
+        # derivatives e2, e3, e4 are linear in (e, e1): rows of C_e * e + C_de * e1.
+        self._C_e = np.stack([-lp, lv * lp, lp * lp - lp * lv * lv])
+        self._C_de = np.stack([-lv, lv * lv - lp, 2 * lp * lv - lv**3])
+        self._taylor = _taylor_rows(self.h)
+        self._D = np.zeros((5, n))
+        self._Psi = np.zeros((3, n))      # psi_s0 at 0, +h, -h
+        # E tau_s1 = E (B_m psi' + J_m psi'') with central differences of psi at 0, +h, -h.
+        h = self.h
+        self._W = np.stack([eps * (-2 * J_m / h**2),                  # weight of psi(0)
+                            eps * (B_m / (2 * h) + J_m / h**2),       # psi(+h)
+                            eps * (-B_m / (2 * h) + J_m / h**2)])     # psi(-h)
+        self._half_over_h = 0.5 / h
+        z = np.zeros(n)
+        self.terms = SlowTerms(z, z, z, z, z)
+
+    def __call__(self, theta: np.ndarray, theta_dot: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        """Slow control tau_s (N m), shape (n,), for the state estimate and the reference ``ref``, (5, n)."""
+        D = self._D
+        D[0] = theta
+        D[1] = theta_dot
+        # rows 2..4: v, v', v'' = theta_d'' + e2, theta_d''' + e3, theta_d'''' + e4
+        np.add(ref[2:], self._C_e * (theta - ref[0]) + self._C_de * (theta_dot - ref[1]), out=D[2:])
+        v = D[2].copy()
+        link_torque, Psi = self.nominal.link_torque, self._Psi
+        psi = link_torque(theta, theta_dot, v, out=Psi[0])             # (14)
+        tau_s0 = psi + self._J_m * v + self._B_m * theta_dot           # (17)
+        t = self.terms
+        t.tau_s0, t.psi_s0, t.v = tau_s0, psi, v
+        if not self.corrective:
+            return tau_s0
+        # theta, theta', theta'' at +h and -h on the Taylor path of the reduced closed loop.
+        X = self._taylor @ D
+        link_torque(X[0], X[1], X[2], out=Psi[1])
+        link_torque(X[3], X[4], X[5], out=Psi[2])
+        eps_tau_s1 = (self._W * Psi).sum(axis=0)                       # E (21)
+        t.eps_tau_s1 = eps_tau_s1
+        t.psi_s0_dot = (Psi[1] - Psi[2]) * self._half_over_h           # (19), E terms neglected
+        return tau_s0 + eps_tau_s1

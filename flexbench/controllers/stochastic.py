@@ -1,0 +1,136 @@
+"""``stochastic``: the paper's scheme (Sections III-IV), slow control + EKF + LQG fast control.
+
+The fast dynamics are modelled by the shaping filter (23), per joint, and the augmented state
+``x = [theta, theta', xi, xi']`` of (24) is estimated by an EKF from ``y = theta + v`` (25) alone.
+The fast control is ``tau_f = -K_f [xi_hat; xi_hat']`` with K_f from the algebraic Riccati equation of
+the (xi, xi') subsystem (python-control ``lqr``), and the total law is (26):
+``tau = tau_s0 + E tau_s1 + tau_f``.
+
+The shaping-filter parameters come, as in the paper, from an identification experiment on the real
+arm (``shaping = "identify"``, the default: the harness runs the hammer test on the plant and hands the
+controller the result), from an identification file (``shaping = "path/to/identify.json"``), or from
+the nominal model's fast subsystem (``shaping = "nominal"``, an ablation: no experiment, assumed eps).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..estimation.ekf import ContinuousDiscreteEKF
+from ..estimation.process import RigidInput, RigidShapingProcess
+from ..estimation.shaping import ShapingFilter
+from .base import Context, register
+from .fast_law import FastWeights, fast_gain
+from .slow import SlowController, SlowParams, measurement_covariance
+
+__all__ = ["StochasticParams", "StochasticController", "FastLoopParams"]
+
+
+@dataclass(frozen=True)
+class FastLoopParams(SlowParams):
+    """Slow-control parameters plus the fast loop's LQR weights (see :class:`FastWeights`)."""
+
+    q_xi: float = 0.0
+    q_xi_dot: float = 0.1
+    r: float = 1.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        FastWeights(self.q_xi, self.q_xi_dot, self.r)
+
+    @property
+    def weights(self) -> FastWeights:
+        return FastWeights(self.q_xi, self.q_xi_dot, self.r)
+
+
+@dataclass(frozen=True)
+class StochasticParams(FastLoopParams):
+    """Parameters of the stochastic controller.
+
+    Attributes
+    ----------
+    shaping : str
+        ``"identify"`` (hammer test on the plant), ``"nominal"`` (the nominal fast subsystem) or the
+        path of an identification JSON file.
+    q : float or None
+        Intensity of the shaping filter's white noise w in the EKF (rad^2/s^7); ``None`` takes the
+        identified q (for ``shaping = "nominal"`` it must be given).
+    accel_noise : float
+        Intensity of the white noise on theta'' besides xi ((rad/s^2)^2 s): the slow model's error.
+    """
+
+    shaping: str = "identify"
+    q: float | None = None
+    accel_noise: float = 1e-6
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.q is not None and not (math.isfinite(self.q) and self.q > 0):
+            raise ParameterError(f"q = {self.q!r}: the covariance must be > 0")
+        if self.shaping == "nominal" and self.q is None:
+            raise ParameterError("shaping = 'nominal' needs q (the noise intensity has no nominal value)")
+
+
+def shaping_stationary_covariance(sf: ShapingFilter) -> tuple[np.ndarray, np.ndarray]:
+    """Stationary variances of (xi, xi') of the shaping filter: q/(4 zeta w^3) and q/(4 zeta w)."""
+    w, z, q = (np.asarray(getattr(sf, k)) for k in ("omega_n", "zeta", "q"))
+    z = np.maximum(z, 1e-3)  # an undamped filter has no stationary variance
+    return q / (4 * z * w**3), q / (4 * z * w)
+
+
+@register("stochastic")
+class StochasticController(SlowController):
+    """Lee & Nam's stochastic-model-based controller: slow control + EKF on (24) + LQG fast control (26)."""
+
+    Params = StochasticParams
+
+    def _shaping(self, context: Context) -> ShapingFilter:
+        p = self.params
+        if p.shaping == "identify":
+            if context.identify is None:
+                raise ParameterError("controllers.stochastic: shaping = 'identify' needs the identification "
+                                     "experiment, which this run does not provide; give a JSON file")
+            sf = context.identify()
+        elif p.shaping == "nominal":
+            A_b, A_a, B = context.nominal.fast_subsystem(context.ref0[0])
+            sf = ShapingFilter.from_fast_subsystem(A_b, A_a, B, p.q)
+        else:
+            sf = ShapingFilter.from_json(p.shaping)
+        if sf.n != context.n_joints:
+            raise ParameterError(f"shaping filter has {sf.n} joints; the model has {context.n_joints}")
+        if p.q is not None:
+            sf = ShapingFilter(sf.omega_n, sf.zeta, (p.q,) * sf.n, sf.b)
+        return sf
+
+    def _init_estimator(self, context: Context) -> None:
+        n, p = self.n, self.params
+        self.shaping = sf = self._shaping(context)
+        process = RigidShapingProcess(context.nominal, sf, p.accel_noise)
+        H = np.hstack([np.eye(n), np.zeros((n, 3 * n))])       # (25): y = theta + v
+        var_xi, var_xi_dot = shaping_stationary_covariance(sf)
+        x0 = np.r_[context.ref0[0], np.zeros(3 * n)]
+        P0 = np.diag(np.r_[np.full(n, 1e-6), np.full(n, 1e-4), var_xi, var_xi_dot])
+        self.ekf = ContinuousDiscreteEKF(process, H, measurement_covariance(context, "theta"), context.dt,
+                                         x0, P0, p.jacobian_period, p.stock_update)
+        self._input = RigidInput(self._zeros, self._zeros)
+        # LQR on the (xi, xi') subsystem of the shaping filter (separation principle).
+        self.K_f = fast_gain(sf.Lambda_b, sf.Lambda_a, sf.B, p.weights)
+
+    def _fast(self, tau_s: np.ndarray) -> np.ndarray:
+        return -(self.K_f @ self.ekf.state[2 * self.n:])           # tau_f = K_p xi_hat + K_v xi_hat'
+
+    def _init_telemetry(self) -> None:
+        n = self.n
+        self.tm = self.declare_telemetry(theta_hat=n, theta_dot_hat=n, xi_hat=n, xi_dot_hat=n, tau_s0=n,
+                                         eps_tau_s1=n, tau_f=n, P_diag=4 * n, innovation=n)
+        self._innovation = np.zeros(n)
+
+    def _record(self, theta: np.ndarray, theta_dot: np.ndarray, tau_f: np.ndarray) -> None:
+        super()._record(theta, theta_dot, tau_f)
+        x = self.ekf.state
+        self.tm.xi_hat[:] = x[2 * self.n:3 * self.n]
+        self.tm.xi_dot_hat[:] = x[3 * self.n:]

@@ -1,0 +1,47 @@
+"""A first-order filtered ("dirty") derivative for velocity estimates from sampled angles."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["DirtyDerivative"]
+
+
+class DirtyDerivative:
+    """Velocity estimate ``s / (T s + 1)`` applied to a sampled signal (Tustin discretisation).
+
+    Parameters
+    ----------
+    n : int
+        Number of channels.
+    dt : float
+        Sample period (s).
+    cutoff_hz : float
+        Filter bandwidth 1 / (2 pi T) (Hz).
+    """
+
+    def __init__(self, n: int, dt: float, cutoff_hz: float) -> None:
+        if not cutoff_hz > 0:
+            raise ValueError(f"cutoff_hz = {cutoff_hz!r}: must be > 0")
+        T = 1.0 / (2 * math.pi * cutoff_hz)
+        self._a = (2 * T - dt) / (2 * T + dt)
+        self._b = 2.0 / (2 * T + dt)
+        self._prev = np.zeros(n)
+        self._rate = np.zeros(n)
+        self._primed = False
+
+    def reset(self, x0: np.ndarray) -> None:
+        """Start from ``x0`` at rest."""
+        self._prev = np.array(x0, dtype=float)
+        self._rate[:] = 0.0
+        self._primed = True
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Feed one sample, shape (n,); returns the rate estimate (units of x per s)."""
+        if not self._primed:
+            self.reset(x)
+        self._rate = self._a * self._rate + self._b * (x - self._prev)
+        self._prev = x
+        return self._rate

@@ -1,0 +1,212 @@
+"""Episodes: a scenario's plant and nominal model, one controller, one seed -> time series and metrics.
+
+``run_episode(scenario, controller, seed)`` builds (or takes from a per-process cache) the true plant,
+the nominal model and the sampled reference, resets the controller with a :class:`Context` that holds
+only what a controller may know, runs the sampled-data loop of :class:`~flexbench.plant.Plant` and
+computes the metrics. A controller that fails or a plant that diverges ends the episode with status
+``error`` or ``diverged``; it never raises.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .arm import ArmModel, load_arm
+from .controllers.base import Context, Controller, make_controller
+from .errors import FlexbenchError
+from .identify import identify
+from .metrics import episode_metrics
+from .nominal import NominalModel
+from .plant import Plant
+from .reference import sample_reference
+from .scenario import ControllerSpec, Scenario
+
+__all__ = ["Episode", "ScenarioRuntime", "run_episode", "runtime_for", "plant_arm", "clear_caches"]
+
+
+@dataclass
+class Episode:
+    """One run: identifiers, status, metrics and the time series at the control instants.
+
+    Arrays have one row per control instant kept (``n_samples``); angles in rad, rates in rad/s,
+    torques in N m, time in s.
+    """
+
+    scenario: str
+    controller: str
+    seed: int
+    status: str
+    message: str
+    t_end: float
+    metrics: dict[str, float]
+    t: np.ndarray                 #: (m,)
+    theta: np.ndarray             #: (m, n) link angles
+    theta_dot: np.ndarray         #: (m, n)
+    phi: np.ndarray               #: (m, n) motor angles
+    phi_dot: np.ndarray           #: (m, n)
+    theta_d: np.ndarray           #: (m, n) desired link angles
+    tau: np.ndarray               #: (m, n) applied motor torque (delayed, saturated)
+    tau_cmd: np.ndarray           #: (m, n) torque the controller returned
+    spring_torque: np.ndarray     #: (m, n) K (phi - theta)
+    y: np.ndarray                 #: (m, n_y) measurements given to the controller
+    y_labels: list[str]
+    telemetry: dict[str, np.ndarray]   #: name -> (m, width)
+    compute_ns: np.ndarray        #: (m,) controller wall time per step
+    qpos: np.ndarray              #: (m, nq) full plant state, for the 3D view
+    dt: float
+    t_motion_end: float
+    wall_time: float = 0.0
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def e(self) -> np.ndarray:
+        """Tracking error theta - theta_d, shape (m, n)."""
+        return self.theta - self.theta_d
+
+
+@dataclass
+class ScenarioRuntime:
+    """What a worker builds once per scenario and reuses for every episode of it."""
+
+    scenario: Scenario
+    plant_arm: ArmModel
+    plant: Plant
+    nominal: NominalModel
+    times: np.ndarray
+    ref: np.ndarray
+    _identified: Any = None
+
+    def identification(self):
+        """The hammer-test identification on this scenario's plant (run once, then cached)."""
+        if self._identified is None:
+            s = self.scenario
+            # A separate instance of the real arm: the experiment never touches the episode's plant data.
+            self._identified = identify(plant_arm(s), self.nominal, s.measurement, s.control_period,
+                                        self.ref[0, 0], s.identification)
+        return self._identified
+
+
+def plant_arm(scenario: Scenario) -> ArmModel:
+    """The real arm of ``scenario``: its model with the true parameters and timestep."""
+    arm = load_arm(scenario.model, scenario.plant)
+    if scenario.timestep is not None:
+        arm.model.opt.timestep = scenario.timestep
+    return arm
+
+
+_RUNTIMES: dict[str, ScenarioRuntime] = {}
+
+
+def clear_caches() -> None:
+    """Forget the per-process scenario runtimes (plants, nominal models, identifications)."""
+    _RUNTIMES.clear()
+
+
+def runtime_for(scenario: Scenario) -> ScenarioRuntime:
+    """The cached runtime of ``scenario`` in this process (built on first use)."""
+    key = scenario.hash()
+    rt = _RUNTIMES.get(key)
+    if rt is None:
+        arm = plant_arm(scenario)
+        plant = Plant(arm, scenario.measurement, scenario.control_period, scenario.delay, scenario.theta_bound)
+        nominal = NominalModel(load_arm(scenario.model, scenario.assumed))
+        times = np.arange(scenario.n_steps) * plant.dt
+        ref = sample_reference(scenario.reference, times, arm.n)
+        ref.flags.writeable = False   # controllers get views of it
+        rt = ScenarioRuntime(scenario, arm, plant, nominal, times, ref)
+        if len(_RUNTIMES) > 64:
+            _RUNTIMES.clear()
+        _RUNTIMES[key] = rt
+    return rt
+
+
+def _rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
+    noise_ss, ctrl_ss = np.random.SeedSequence(seed).spawn(2)
+    return np.random.default_rng(noise_ss), np.random.default_rng(ctrl_ss)
+
+
+def run_episode(scenario: Scenario, controller: ControllerSpec | str | Controller, seed: int,
+                *, label: str | None = None) -> Episode:
+    """Run one episode.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    controller : ControllerSpec, str or Controller
+        What to run: a spec (name and parameters), a name / import path with default parameters, or
+        an instance.
+    seed : int
+        Episode seed: the measurement noise and the controller's generator derive from it.
+    label : str, optional
+        Name of the controller in the results (default: its spec name).
+    """
+    start = time.perf_counter()
+    rt = runtime_for(scenario)
+    plant, arm = rt.plant, rt.plant_arm
+    if isinstance(controller, Controller):
+        ctrl, name = controller, label or controller.name or type(controller).__name__
+    else:
+        spec = ControllerSpec(controller) if isinstance(controller, str) else controller
+        name = label or spec.name
+        ctrl = make_controller(spec.target, spec.param_dict)
+    noise_rng, ctrl_rng = _rngs(seed)
+    N = len(rt.times)
+    noise = plant.draw_noise(noise_rng, N)
+    plant.reset(rt.ref[0, 0])
+    context = Context(nominal=rt.nominal, dt=plant.dt, layout=plant.layout, n_joints=arm.n, rng=ctrl_rng,
+                      n_steps=N, ref0=np.array(rt.ref[0]), identify=lambda: rt.identification().shaping)
+    try:
+        ctrl.reset(context)
+    except FlexbenchError as exc:
+        return _failed(rt, name, seed, f"controller reset failed: {exc}", start)
+    except Exception as exc:  # noqa: BLE001  (a user's controller may raise anything)
+        return _failed(rt, name, seed, f"controller reset failed: {type(exc).__name__}: {exc} "
+                                       f"({_where(exc)})", start)
+    run = plant.run(ctrl.step, rt.times, rt.ref, noise, ctrl.telemetry)
+    m = run.n_samples
+    t = rt.times[:m]
+    theta = run.qpos[:, arm.theta_qpos]
+    phi = run.qpos[:, arm.phi_qpos]
+    theta_d = np.array(rt.ref[:m, 0, :])
+    deflection = phi - theta
+    telemetry = {}
+    if run.telemetry is not None:
+        telemetry = {k: run.telemetry[:, sl] for k, sl in ctrl.telemetry_slices.items() if sl.stop > sl.start}
+    metrics = episode_metrics(t, theta, theta_d, run.tau, deflection, run.compute_ns, plant.dt,
+                              scenario.reference.t_end, run.status == "ok")
+    return Episode(
+        scenario=scenario.name, controller=name, seed=seed, status=run.status, message=run.message,
+        t_end=run.t_end, metrics=metrics, t=t, theta=theta, theta_dot=run.qvel[:, arm.theta_dof],
+        phi=phi, phi_dot=run.qvel[:, arm.phi_dof], theta_d=theta_d, tau=run.tau, tau_cmd=run.tau_cmd,
+        spring_torque=deflection * arm.stiffness, y=run.y, y_labels=plant.layout.labels, telemetry=telemetry,
+        compute_ns=run.compute_ns, qpos=run.qpos, dt=plant.dt, t_motion_end=scenario.reference.t_end,
+        wall_time=time.perf_counter() - start,
+    )
+
+
+def _where(exc: BaseException) -> str:
+    tb = traceback.extract_tb(exc.__traceback__)
+    if not tb:
+        return "?"
+    fr = tb[-1]
+    return f"{fr.filename.rsplit('/', 1)[-1]}:{fr.lineno}"
+
+
+def _failed(rt: ScenarioRuntime, name: str, seed: int, message: str, start: float) -> Episode:
+    n, nq = rt.plant_arm.n, rt.plant_arm.model.nq
+    empty = np.zeros((0, n))
+    metrics = episode_metrics(np.zeros(0), empty, empty, empty, empty, np.zeros(0), rt.plant.dt,
+                              rt.scenario.reference.t_end, False)
+    return Episode(
+        scenario=rt.scenario.name, controller=name, seed=seed, status="error", message=message, t_end=0.0,
+        metrics=metrics, t=np.zeros(0), theta=empty, theta_dot=empty, phi=empty, phi_dot=empty,
+        theta_d=empty, tau=empty, tau_cmd=empty, spring_torque=empty, y=np.zeros((0, rt.plant.layout.size)),
+        y_labels=rt.plant.layout.labels, telemetry={}, compute_ns=np.zeros(0, dtype=np.int64),
+        qpos=np.zeros((0, nq)), dt=rt.plant.dt, t_motion_end=rt.scenario.reference.t_end,
+        wall_time=time.perf_counter() - start,
+    )

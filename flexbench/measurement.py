@@ -1,0 +1,110 @@
+"""Measurement channels: which signals a controller receives, in which order, with what noise.
+
+The measurement vector ``y`` stacks whole channels, each with one entry per joint, in the order of
+``MeasurementSpec.channels``; e.g. ``("theta", "phi")`` on two joints gives
+``y = [theta1, theta2, phi1, phi2]``. Angles in rad, rates in rad/s. Noise is zero-mean Gaussian,
+white from one control period to the next, drawn by the plant from a seeded numpy Generator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ScenarioError
+
+__all__ = ["CHANNELS", "MeasurementSpec", "MeasurementLayout"]
+
+#: The measurable channels: link angle, motor angle and their rates.
+CHANNELS = ("theta", "phi", "theta_dot", "phi_dot")
+
+
+@dataclass(frozen=True)
+class MeasurementSpec:
+    """What the plant measures.
+
+    Attributes
+    ----------
+    channels : tuple of str
+        Channels from :data:`CHANNELS`, each at most once (default: the link angle, the paper's
+        ``y = theta + v``).
+    noise_std : float or tuple of float
+        Standard deviation of the measurement noise, one value for all channels or one per channel
+        (rad or rad/s).
+    """
+
+    channels: tuple[str, ...] = ("theta",)
+    noise_std: float | tuple[float, ...] = 0.0
+
+    def __post_init__(self) -> None:
+        if not self.channels:
+            raise ScenarioError(f"measurement.channels: give at least one of {', '.join(CHANNELS)}")
+        for c in self.channels:
+            if c not in CHANNELS:
+                raise ScenarioError(f"measurement.channels: unknown channel {c!r}; allowed: {', '.join(CHANNELS)}")
+        if len(set(self.channels)) != len(self.channels):
+            raise ScenarioError("measurement.channels: a channel is listed twice")
+        std = self.noise_std if isinstance(self.noise_std, tuple) else (self.noise_std,) * len(self.channels)
+        if len(std) != len(self.channels):
+            raise ScenarioError(f"measurement.noise_std: {len(std)} values for {len(self.channels)} channels; "
+                                "give one value or one per channel")
+        for s in std:
+            if not np.isfinite(s) or s < 0:
+                raise ScenarioError(f"measurement.noise_std = {s!r}: must be a finite number >= 0")
+        object.__setattr__(self, "noise_std", tuple(float(s) for s in std))
+
+    def layout(self, n_joints: int) -> "MeasurementLayout":
+        """The layout of ``y`` for an arm with ``n_joints`` joints."""
+        return MeasurementLayout(self.channels, n_joints, self.noise_std)
+
+    @property
+    def std_by_channel(self) -> dict[str, float]:
+        """Noise standard deviation per channel name."""
+        return dict(zip(self.channels, self.noise_std))
+
+
+@dataclass(frozen=True)
+class MeasurementLayout:
+    """Where each channel sits in ``y`` (what a controller is told about its measurements).
+
+    Attributes
+    ----------
+    channels : tuple of str
+    n_joints : int
+    noise_std : tuple of float
+        The declared (datasheet) noise standard deviation per channel; a controller may use it to set
+        its measurement covariance.
+    """
+
+    channels: tuple[str, ...]
+    n_joints: int
+    noise_std: tuple[float, ...]
+
+    @property
+    def size(self) -> int:
+        """Length of ``y``."""
+        return len(self.channels) * self.n_joints
+
+    def has(self, channel: str) -> bool:
+        return channel in self.channels
+
+    def slice(self, channel: str) -> slice:
+        """The entries of ``channel`` in ``y`` (raises KeyError naming the available channels)."""
+        if channel not in self.channels:
+            raise KeyError(f"channel {channel!r} is not measured; measured: {', '.join(self.channels)}")
+        i = self.channels.index(channel) * self.n_joints
+        return slice(i, i + self.n_joints)
+
+    def std(self, channel: str) -> float:
+        return self.noise_std[self.channels.index(channel)]
+
+    @property
+    def std_vector(self) -> np.ndarray:
+        """Noise standard deviation per entry of ``y``, shape (size,)."""
+        return np.repeat(np.asarray(self.noise_std, dtype=float), self.n_joints)
+
+    @property
+    def labels(self) -> list[str]:
+        """Names of the entries of ``y``, e.g. ``["theta1", "phi1"]``."""
+        return [f"{c}{j + 1}" for c in self.channels for j in range(self.n_joints)]

@@ -1,0 +1,311 @@
+"""The true arm: owns the MuJoCo state, holds the torque over each control period, measures with noise.
+
+Only this module touches the plant's ``MjData``. :meth:`Plant.run` is the sampled-data loop: at each
+control instant ``t_k = k * dt`` it records the state, forms the measurement
+``y_k = C x_k + v_k`` (channels of :mod:`flexbench.measurement`, Gaussian ``v_k`` drawn in advance
+from a seeded Generator), asks the policy for a torque, and integrates the physics over one control
+period with that torque held (zero-order hold; with ``delay = 1`` the torque computed at ``t_k`` is
+applied at ``t_{k+1}``). Saturation is the actuator's ``ctrlrange``. The loop stops with status
+``diverged`` on a non-finite state, ``|theta| > theta_bound`` or a MuJoCo instability warning, and with
+``error`` when the policy raises or returns a wrong shape or a non-finite torque.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from .arm import ArmModel
+from .errors import ScenarioError
+from .measurement import MeasurementSpec
+
+__all__ = ["Plant", "PlantRun"]
+
+# Divergence and torque checks run once per block of control steps, vectorised over the block.
+_BLOCK = 64
+_BAD_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
+                 mujoco.mjtWarning.mjWARN_BADQVEL)
+
+
+@dataclass
+class PlantRun:
+    """Raw record of one closed-loop run, sampled at the control instants.
+
+    Attributes
+    ----------
+    status : str
+        ``"ok"``, ``"diverged"`` or ``"error"``.
+    message : str
+        Why the run ended early (empty when ``ok``).
+    n_samples : int
+        Number of control instants kept (all arrays below have this many rows).
+    qpos, qvel : ndarray, shape (n_samples, nq), (n_samples, nv)
+        The plant's state at each control instant, before that instant's torque acts.
+    tau_cmd : ndarray, shape (n_samples, n)
+        Torque returned by the policy at each instant (N m).
+    tau : ndarray, shape (n_samples, n)
+        Torque applied over the period that starts at each instant, after delay and saturation (N m).
+    y : ndarray, shape (n_samples, n_y)
+        The measurement given to the policy.
+    compute_ns : ndarray of int64, shape (n_samples,)
+        Wall time of each policy call (ns).
+    telemetry : ndarray or None, shape (n_samples, n_telemetry)
+    t_end : float
+        Time of the last kept sample plus one period, or of the divergence / error (s).
+    """
+
+    status: str
+    message: str
+    n_samples: int
+    qpos: np.ndarray
+    qvel: np.ndarray
+    tau_cmd: np.ndarray
+    tau: np.ndarray
+    y: np.ndarray
+    compute_ns: np.ndarray
+    telemetry: np.ndarray | None
+    t_end: float
+    warnings: dict = field(default_factory=dict)
+
+
+class Plant:
+    """The true elastic-joint arm.
+
+    Parameters
+    ----------
+    arm : ArmModel
+        The arm compiled with the true parameters.
+    measurement : MeasurementSpec
+        Measured channels and their noise.
+    control_period : float
+        Control period dt (s); must be a whole multiple of the model's timestep.
+    delay : int
+        Computation delay in control periods (0 or 1).
+    theta_bound : float
+        ``|theta_i|`` beyond this (rad) counts as divergence.
+    """
+
+    def __init__(self, arm: ArmModel, measurement: MeasurementSpec, control_period: float,
+                 delay: int = 0, theta_bound: float = 20.0) -> None:
+        m = arm.model
+        ratio = control_period / m.opt.timestep
+        n_sub = int(round(ratio))
+        if n_sub < 1 or abs(ratio - n_sub) > 1e-9 * max(1.0, ratio):
+            raise ScenarioError(f"control_period = {control_period!r} s is not a whole multiple of the "
+                                f"physics timestep {m.opt.timestep!r} s")
+        if delay not in (0, 1):
+            raise ScenarioError(f"delay = {delay!r}: allowed: 0 or 1 control period")
+        if not theta_bound > 0:
+            raise ScenarioError(f"theta_bound = {theta_bound!r}: must be > 0")
+        self.arm = arm
+        self.model = m
+        self.data = mujoco.MjData(m)
+        self.n = arm.n
+        self.dt = n_sub * m.opt.timestep
+        self.n_sub = n_sub
+        self.delay = delay
+        self.theta_bound = float(theta_bound)
+        self.measurement = measurement
+        self.layout = measurement.layout(arm.n)
+        # Index of each entry of y in the stacked state [qpos, qvel].
+        nq = m.nq
+        where = {"theta": arm.theta_qpos, "phi": arm.phi_qpos,
+                 "theta_dot": nq + arm.theta_dof, "phi_dot": nq + arm.phi_dof}
+        self._y_index = np.concatenate([where[c] for c in measurement.channels])
+        self._std = self.layout.std_vector
+        self._hold = np.zeros(arm.n)
+
+    # -- state -------------------------------------------------------------------------------
+
+    def reset(self, theta0: np.ndarray) -> None:
+        """Put the arm at rest in static equilibrium with the links at ``theta0`` (rad), shape (n,).
+
+        The motors sit at ``phi0 = theta0 + K^-1 G(theta0)`` so that the springs carry gravity, and
+        the torque that holds this pose (applied before the first delayed command) is ``G(theta0)``.
+        """
+        m, d, arm = self.model, self.data, self.arm
+        mujoco.mj_resetData(m, d)
+        theta0 = np.asarray(theta0, dtype=float)
+        d.qpos[arm.theta_qpos] = theta0
+        d.qpos[arm.phi_qpos] = theta0
+        d.qvel[:] = 0.0
+        d.qacc[:] = 0.0
+        mujoco.mj_inverse(m, d)
+        g = d.qfrc_inverse[arm.theta_dof].copy()   # link-side torque that holds theta0 at rest
+        d.qpos[arm.phi_qpos] = theta0 + g / arm.stiffness
+        d.qacc[:] = 0.0
+        mujoco.mj_forward(m, d)
+        self._hold = g
+
+    def draw_noise(self, rng: np.random.Generator, n_steps: int) -> np.ndarray:
+        """Measurement noise for ``n_steps`` control instants, shape (n_steps, n_y)."""
+        return rng.standard_normal((n_steps, self._std.size)) * self._std
+
+    # -- open-loop experiments ---------------------------------------------------------------
+
+    def experiment(self, motor_torque: np.ndarray, link_torque: np.ndarray, noise: np.ndarray) -> np.ndarray:
+        """Run open loop from the current state and return what the sensors measure.
+
+        Parameters
+        ----------
+        motor_torque : ndarray, shape (n_steps, n)
+            Commanded motor torque, held over each control period (N m).
+        link_torque : ndarray, shape (n_steps, n)
+            External torque on each link hinge over each control period (N m): a hammer blow.
+        noise : ndarray, shape (n_steps, n_y)
+
+        Returns
+        -------
+        y : ndarray, shape (n_steps, n_y)
+            The measurement at the start of each period.
+        """
+        m, d, arm = self.model, self.data, self.arm
+        N = len(motor_torque)
+        X = np.empty((N, m.nq + m.nv))
+        nq, ctrl, applied = m.nq, d.ctrl, d.qfrc_applied
+        th = arm.theta_dof
+        for k in range(N):
+            X[k, :nq] = d.qpos
+            X[k, nq:] = d.qvel
+            ctrl[:] = motor_torque[k]
+            applied[th] = link_torque[k]
+            mujoco.mj_step(m, d, self.n_sub)
+        applied[:] = 0.0
+        return X[:, self._y_index] + noise
+
+    @property
+    def hold_torque(self) -> np.ndarray:
+        """Motor torque that holds the rest pose set by :meth:`reset` (N m), shape (n,)."""
+        return self._hold.copy()
+
+    # -- the sampled-data loop ---------------------------------------------------------------
+
+    def run(self, policy, times: np.ndarray, ref: np.ndarray, noise: np.ndarray,
+            telemetry: np.ndarray | None = None) -> PlantRun:
+        """Run the closed loop from the current state.
+
+        Parameters
+        ----------
+        policy : callable ``(t, y, ref_k) -> tau``
+            Called once per control instant with the time (s), the measurement, shape (n_y,), and the
+            reference ``ref[k]``, shape (5, n); returns the torque, an ndarray of shape (n,).
+        times : ndarray, shape (n_steps,)
+            Control instants (s).
+        ref : ndarray, shape (n_steps, 5, n)
+        noise : ndarray, shape (n_steps, n_y)
+        telemetry : ndarray or None, shape (n_tel,)
+            The policy's telemetry buffer, copied after every call.
+        """
+        m, d = self.model, self.data
+        n, nq, nv = self.n, m.nq, m.nv
+        N = len(times)
+        X = np.empty((N + 1, nq + nv))
+        U = np.zeros((N, n))
+        T = np.zeros(N, dtype=np.int64)
+        TEL = None if telemetry is None else np.zeros((N, telemetry.size))
+        qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
+        iy, shape, delay, n_sub = self._y_index, (n,), self.delay, self.n_sub
+        step, clock = mujoco.mj_step, time.perf_counter_ns
+        warn0 = self._warning_count()
+        ctrl[:] = self._hold
+        status, message, k_end = "ok", "", N
+        k0 = 0
+        try:
+            while k0 < N:
+                k1 = min(k0 + _BLOCK, N)
+                for k in range(k0, k1):
+                    xk = X[k]
+                    xk[:nq] = qpos
+                    xk[nq:] = qvel
+                    y = xk[iy] + noise[k]
+                    t0 = clock()
+                    u = policy(times[k], y, ref[k])
+                    T[k] = clock() - t0
+                    try:
+                        ushape = u.shape
+                    except AttributeError:
+                        u = np.asarray(u, dtype=float)
+                        ushape = u.shape
+                    if ushape != shape:
+                        raise _BadOutput(f"controller returned a torque of shape {ushape}, expected {shape}")
+                    U[k] = u
+                    if TEL is not None:
+                        TEL[k] = telemetry
+                    if not delay:
+                        ctrl[:] = u
+                    step(m, d, n_sub)
+                    if delay:
+                        ctrl[:] = u
+                X[k1, :nq] = qpos
+                X[k1, nq:] = qvel
+                bad = self._check_block(X, U, k0, k1, warn0, times)
+                if bad is not None:
+                    status, message, k_end = bad
+                    break
+                k0 = k1
+        except Exception as exc:  # a failing controller is a recorded outcome, not a crash
+            k = locals().get("k", k0)  # X[k] was recorded before the failing call
+            bad = self._check_block(X, U, k0, k, warn0, times)
+            if bad is not None:
+                status, message, k_end = bad
+            else:
+                text = exc.args[0] if isinstance(exc, _BadOutput) else f"{type(exc).__name__}: {exc}"
+                status, message, k_end = "error", f"controller failed at t = {times[k]:.4f} s: {text}", k
+        X = X[:k_end]
+        U = U[:k_end]
+        applied = self._applied(U)
+        t_end = float(times[k_end - 1] + self.dt) if k_end else 0.0
+        if status != "ok" and k_end < N:
+            t_end = float(times[k_end])
+        return PlantRun(
+            status=status, message=message, n_samples=k_end, qpos=X[:, :nq].copy(), qvel=X[:, nq:].copy(),
+            tau_cmd=U, tau=applied, y=X[:, iy] + noise[:k_end], compute_ns=T[:k_end],
+            telemetry=None if TEL is None else TEL[:k_end], t_end=t_end,
+            warnings={int(w): int(self.data.warning[w].number) for w in _BAD_WARNINGS},
+        )
+
+    def _warning_count(self) -> int:
+        return sum(int(self.data.warning[w].number) for w in _BAD_WARNINGS)
+
+    def _applied(self, U: np.ndarray) -> np.ndarray:
+        """The torque the actuators applied: delayed by ``delay`` periods and clipped to ctrlrange."""
+        applied = U.copy()
+        if self.delay and len(U):
+            applied[1:] = U[:-1]
+            applied[0] = self._hold
+        m, act = self.model, self.arm.actuators
+        limited = m.actuator_ctrllimited[act].astype(bool)
+        lo = np.where(limited, m.actuator_ctrlrange[act, 0], -np.inf)
+        hi = np.where(limited, m.actuator_ctrlrange[act, 1], np.inf)
+        return np.clip(applied, lo, hi)
+
+    def _check_block(self, X: np.ndarray, U: np.ndarray, k0: int, k1: int, warn0: int,
+                     times: np.ndarray):
+        """First torque error or divergence among the steps k0..k1-1, or None."""
+        if k1 <= k0:
+            return None
+        finite_u = np.isfinite(U[k0:k1]).all(axis=1)
+        k_u = k0 + int(np.argmin(finite_u)) if not finite_u.all() else None
+        states = X[k0 + 1:k1 + 1]
+        th = self.arm.theta_qpos
+        with np.errstate(invalid="ignore"):
+            ok = np.isfinite(states).all(axis=1) & (np.abs(states[:, th]) <= self.theta_bound).all(axis=1)
+        k_x = k0 + 1 + int(np.argmin(ok)) if not ok.all() else None
+        at = lambda k: k * self.dt + times[0]  # noqa: E731
+        if k_u is not None and (k_x is None or k_u < k_x):
+            return ("error", f"controller returned a non-finite torque at t = {at(k_u):.4f} s", k_u)
+        if k_x is not None:
+            what = ("non-finite state" if not np.isfinite(X[k_x]).all()
+                    else f"|theta| > theta_bound = {self.theta_bound:g} rad")
+            return ("diverged", f"plant diverged at t = {at(k_x):.4f} s: {what}", k_x)
+        if self._warning_count() > warn0:
+            return ("diverged", f"plant diverged before t = {at(k1):.4f} s: MuJoCo instability warning", k0)
+        return None
+
+
+class _BadOutput(Exception):
+    pass
+

@@ -1,0 +1,314 @@
+"""Results: one row per episode, the append-only journal, and atomic CSV / JSON / Parquet snapshots.
+
+A run directory holds
+
+* ``episodes.jsonl`` — the journal: a header line (suite name and hash), then one JSON row per
+  finished episode, appended and flushed to disk as each episode finishes, so an interrupted run
+  loses no finished episode and ``--resume`` knows what is left;
+* ``results.csv``, ``results.json``, ``results.parquet`` — snapshots of the journal in the suite's
+  canonical order, each written to a temporary file and renamed over the old one (never half-written);
+* ``series/*.npz`` — the time series of the representative episodes (figures, recording, report).
+
+Column schema: docs/results.md. Units: rad, N m, s, µs.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import subprocess
+import tempfile
+from collections.abc import Iterable, Sequence
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import OutputError, ScenarioError
+from .metrics import METRICS
+
+__all__ = [
+    "ID_COLUMNS",
+    "PROVENANCE_COLUMNS",
+    "NONDETERMINISTIC_COLUMNS",
+    "atomic_write",
+    "atomic_write_text",
+    "Journal",
+    "write_snapshots",
+    "read_rows",
+    "provenance",
+    "format_value",
+    "save_series",
+    "load_series",
+    "series_name",
+]
+
+ID_COLUMNS = ("scenario", "controller", "seed", "seed_index", "status")
+TAIL_COLUMNS = ("t_end", "message")
+PROVENANCE_COLUMNS = ("flexbench_version", "mujoco_version", "git_commit", "scenario_hash")
+#: Wall-clock measurements: they differ between runs of the same seed, everything else is bit-identical.
+NONDETERMINISTIC_COLUMNS = ("compute_us_mean", "compute_us_p99", "realtime_margin", "wall_time")
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same directory and a rename."""
+    path = Path(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise OutputError(f"{path.parent}: cannot write results ({exc.strerror})") from None
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise OutputError(f"{path}: cannot write ({exc.strerror})") from None
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    atomic_write(path, text.encode())
+
+
+def format_value(v: Any) -> Any:
+    """A scenario parameter as a results cell: numbers stay numbers, per-joint lists with one value
+    collapse to it, other lists become ``"a;b"``."""
+    if isinstance(v, (list, tuple)):
+        vals = list(v)
+        if len(vals) and all(x == vals[0] for x in vals):
+            return vals[0]
+        return ";".join(repr(x) if isinstance(x, float) else str(x) for x in vals)
+    return v
+
+
+@lru_cache(maxsize=1)
+def provenance() -> dict[str, str]:
+    """flexbench and MuJoCo versions and the git commit of the flexbench source, if it is a checkout."""
+    import mujoco
+
+    from . import __version__
+
+    commit = ""
+    src = Path(__file__).resolve().parent.parent
+    if (src / ".git").exists():
+        try:
+            out = subprocess.run(["git", "-C", str(src), "rev-parse", "--short=12", "HEAD"], capture_output=True,
+                                 text=True, timeout=5)
+            commit = out.stdout.strip() if out.returncode == 0 else ""
+            if commit:
+                dirty = subprocess.run(["git", "-C", str(src), "status", "--porcelain", "--untracked-files=no"],
+                                       capture_output=True, text=True, timeout=5)
+                if dirty.returncode == 0 and dirty.stdout.strip():
+                    commit += "-dirty"
+        except (OSError, subprocess.SubprocessError):
+            commit = ""
+    return {"flexbench_version": __version__, "mujoco_version": mujoco.__version__, "git_commit": commit}
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def _clean(v: Any) -> Any:
+    # JSON has no NaN/inf: write them as null, and read null back as NaN.
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+class Journal:
+    """The append-only record of finished episodes in ``DIR/episodes.jsonl``.
+
+    Parameters
+    ----------
+    path : Path
+    suite_name, suite_hash : str
+        Written in the header; resuming a directory of another suite is an error.
+    resume : bool
+        Keep the rows already there (and check the header); otherwise start a new journal.
+    """
+
+    def __init__(self, path: Path, suite_name: str, suite_hash: str, resume: bool) -> None:
+        self.path = Path(path)
+        self.rows: dict[tuple, dict] = {}
+        header = {"suite": suite_name, "suite_hash": suite_hash}
+        if resume:
+            if not self.path.is_file():
+                raise ScenarioError(f"{self.path.parent}: --resume needs an earlier run there (no episodes.jsonl)")
+            lines = self.path.read_text().splitlines()
+            try:
+                head = json.loads(lines[0]) if lines else {}
+            except json.JSONDecodeError:
+                head = {}
+            if head.get("suite_hash") != suite_hash:
+                raise ScenarioError(f"{self.path.parent}: --resume: the results there are from suite "
+                                    f"{head.get('suite', '?')!r} with a different scenario hash "
+                                    f"({head.get('suite_hash', '?')} vs {suite_hash}); use a new --out")
+            for line in lines[1:]:
+                try:
+                    row = json.loads(line)
+                except json.JSONDecodeError:
+                    continue   # a line cut short by a kill: that episode runs again
+                self.rows[self.key(row)] = row
+            # Rewrite without any torn last line, atomically, then append from there.
+            body = json.dumps(header) + "\n" + "".join(json.dumps(r, default=_json_default) + "\n"
+                                                        for r in self.rows.values())
+            atomic_write_text(self.path, body)
+        else:
+            atomic_write_text(self.path, json.dumps(header) + "\n")
+        try:
+            self._f = open(self.path, "a", encoding="utf-8")
+        except OSError as exc:
+            raise OutputError(f"{self.path}: cannot append ({exc.strerror})") from None
+
+    @staticmethod
+    def key(row: dict) -> tuple:
+        return (row["scenario"], row["controller"], int(row["seed_index"]))
+
+    def __contains__(self, key: tuple) -> bool:
+        return key in self.rows
+
+    def append(self, row: dict) -> None:
+        """Record a finished episode (flushed and synced before returning)."""
+        row = {k: _clean(v) for k, v in row.items()}
+        k = self.key(row)
+        if k in self.rows:
+            return
+        self._f.write(json.dumps(row, default=_json_default) + "\n")
+        self._f.flush()
+        os.fsync(self._f.fileno())
+        self.rows[k] = row
+
+    def close(self) -> None:
+        self._f.close()
+
+
+def _columns(rows: Sequence[dict]) -> list[str]:
+    params: list[str] = []
+    for r in rows:
+        for k in r:
+            if k not in params:
+                params.append(k)
+    fixed = list(ID_COLUMNS) + list(METRICS) + list(TAIL_COLUMNS)
+    prov = list(PROVENANCE_COLUMNS) + ["wall_time"]
+    rest = [k for k in params if k not in fixed and k not in prov]
+    return fixed + rest + [c for c in prov if any(c in r for r in rows)]
+
+
+def write_snapshots(out: Path, rows: Sequence[dict], meta: dict, parquet: bool = True) -> None:
+    """Write ``results.csv``, ``results.json`` (and ``results.parquet``) atomically."""
+    out = Path(out)
+    cols = _columns(rows)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=cols, extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: ("nan" if v is None and k in METRICS else ("" if v is None else _csv_cell(v)))
+                    for k, v in r.items()})
+    atomic_write_text(out / "results.csv", buf.getvalue())
+    payload = {**meta, "columns": cols, "rows": [{k: _clean(r.get(k)) for k in cols} for r in rows]}
+    atomic_write_text(out / "results.json", json.dumps(payload, indent=1, default=_json_default) + "\n")
+    if parquet:
+        _write_parquet(out / "results.parquet", rows, cols)
+
+
+def _csv_cell(v: Any) -> Any:
+    if isinstance(v, float):
+        return repr(v)
+    return v
+
+
+def _write_parquet(path: Path, rows: Sequence[dict], cols: list[str]) -> None:
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:  # pyarrow comes with rerun-sdk; without it there is no parquet snapshot
+        return
+    data = {}
+    for c in cols:
+        vals = [r.get(c) for r in rows]
+        if all(v is None or isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals) and \
+                any(isinstance(v, float) for v in vals):
+            data[c] = pa.array([float("nan") if v is None else float(v) for v in vals], type=pa.float64())
+        elif all(v is None or (isinstance(v, int) and not isinstance(v, bool)) for v in vals):
+            data[c] = pa.array(vals, type=pa.int64())
+        else:
+            data[c] = pa.array(["" if v is None else str(v) for v in vals], type=pa.string())
+    buf = pa.BufferOutputStream()
+    pq.write_table(pa.table(data), buf)
+    atomic_write(path, buf.getvalue().to_pybytes())
+
+
+def read_rows(run_dir: Path) -> tuple[dict, list[dict]]:
+    """``(meta, rows)`` of a run directory, from ``results.json`` (NaN for empty metrics)."""
+    p = Path(run_dir) / "results.json"
+    if not p.is_file():
+        raise ScenarioError(f"{run_dir}: no results.json (not a flexbench run directory)")
+    try:
+        data = json.loads(p.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ScenarioError(f"{p}: unreadable results ({exc})") from None
+    rows = []
+    for r in data.get("rows", []):
+        rows.append({k: (float("nan") if v is None and k in METRICS else v) for k, v in r.items()})
+    meta = {k: v for k, v in data.items() if k not in ("rows",)}
+    return meta, rows
+
+
+# -- time series of representative episodes -----------------------------------------------------
+
+_SERIES = ("t", "theta", "theta_dot", "phi", "phi_dot", "theta_d", "tau", "tau_cmd", "spring_torque", "y",
+           "compute_ns", "qpos")
+
+
+def series_name(scenario: str, controller: str, seed_index: int) -> str:
+    safe = lambda s: "".join(c if c.isalnum() or c in "-_." else "_" for c in s)  # noqa: E731
+    return f"{safe(scenario)}__{safe(controller)}__s{seed_index}.npz"
+
+
+def save_series(out: Path, episode, seed_index: int) -> None:
+    """Store an episode's time series and telemetry as ``series/<scenario>__<controller>__s<k>.npz``."""
+    d = Path(out) / "series"
+    d.mkdir(exist_ok=True)
+    arrays = {k: getattr(episode, k) for k in _SERIES}
+    arrays.update({f"telemetry.{k}": v for k, v in episode.telemetry.items()})
+    meta = {"scenario": episode.scenario, "controller": episode.controller, "seed": episode.seed,
+            "seed_index": seed_index, "status": episode.status, "message": episode.message,
+            "t_end": episode.t_end, "metrics": episode.metrics, "y_labels": episode.y_labels,
+            "dt": episode.dt, "t_motion_end": episode.t_motion_end, "extras": episode.extras}
+    buf = io.BytesIO()
+    np.savez_compressed(buf, __meta__=np.array(json.dumps(meta, default=_json_default)), **arrays)
+    atomic_write(d / series_name(episode.scenario, episode.controller, seed_index), buf.getvalue())
+
+
+def load_series(path: Path):
+    """An :class:`~flexbench.harness.Episode` back from a series file."""
+    from .harness import Episode
+
+    with np.load(path, allow_pickle=False) as z:
+        meta = json.loads(str(z["__meta__"]))
+        arrays = {k: z[k] for k in _SERIES}
+        telemetry = {k.split(".", 1)[1]: z[k] for k in z.files if k.startswith("telemetry.")}
+    metrics = {k: (float("nan") if v is None else v) for k, v in meta["metrics"].items()}
+    return Episode(scenario=meta["scenario"], controller=meta["controller"], seed=meta["seed"],
+                   status=meta["status"], message=meta["message"], t_end=meta["t_end"], metrics=metrics,
+                   telemetry=telemetry, y_labels=meta["y_labels"], dt=meta["dt"],
+                   t_motion_end=meta["t_motion_end"], extras=meta.get("extras", {}), **arrays)
+
+
+def iter_series(run_dir: Path) -> Iterable[Path]:
+    d = Path(run_dir) / "series"
+    return sorted(d.glob("*.npz")) if d.is_dir() else []

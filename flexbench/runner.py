@@ -1,0 +1,257 @@
+"""Running a suite: episodes on an executor, rows into the journal, then results, recording and report.
+
+    suite -> tasks (scenario x controller x seed) -> executor -> rows (journal, snapshots)
+                                                            -> series of the representative seed
+          -> recording (Rerun) and report (figures, report.md), from the files alone
+
+Every episode's row and series depend only on its scenario, controller and seed, and the rows are
+written in the suite's canonical order, so the results are the same whatever the executor and the
+number of workers (bar the wall-clock columns, see results.NONDETERMINISTIC_COLUMNS).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .errors import OutputError, ScenarioError
+from .executors import WorkerCrash, make_executor
+from .harness import Episode, run_episode, runtime_for
+from .metrics import METRICS
+from .results import Journal, format_value, provenance, save_series, write_snapshots
+from .scenario import ControllerSpec, Scenario, Suite, episode_seeds
+
+__all__ = ["Task", "TaskResult", "run_task", "run_suite", "suite_hash", "scenario_columns", "SuiteRun",
+           "check_output_dir"]
+
+
+@dataclass(frozen=True)
+class Task:
+    """One episode of a suite, as sent to a worker."""
+
+    suite: Suite
+    scenario_index: int
+    controller_index: int
+    seed_index: int
+    seed: int
+    keep_series: bool
+
+    @property
+    def key(self) -> tuple:
+        return (self.suite.scenarios[self.scenario_index].name, self.suite.controllers[self.controller_index].name,
+                self.seed_index)
+
+
+@dataclass
+class TaskResult:
+    row: dict
+    episode: Episode | None
+    shaping: dict | None
+
+
+def suite_hash(suite: Suite) -> str:
+    """Hash of everything that decides the suite's results (scenarios, controllers, seeds)."""
+    blob = json.dumps({"scenarios": [s.hash() for s in suite.scenarios],
+                       "controllers": [[c.name, c.target, [list(p) for p in c.params]] for c in suite.controllers],
+                       "seed": suite.seed, "seeds": suite.seeds}, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def _override_keys(suite: Suite) -> list[str]:
+    keys = ["eps"]
+    for s in suite.scenarios:
+        for k in list(s.plant.as_dict()) + list(s.nominal.as_dict()):
+            if k not in keys:
+                keys.append(k)
+    return keys
+
+
+def scenario_columns(scenario: Scenario, keys: list[str]) -> dict[str, Any]:
+    """The scenario's parameters as results columns: ``<key>_true`` and ``<key>_assumed`` for each
+    physical parameter in ``keys`` (the values the compiled models really have), and the settings."""
+    rt = runtime_for(scenario)
+    true, assumed = rt.plant_arm.params, rt.nominal.arm.params
+    cols: dict[str, Any] = {"model": scenario.model, "n_joints": rt.plant_arm.n}
+    for k in keys:
+        cols[f"{k}_true"] = format_value(true[k])
+        cols[f"{k}_assumed"] = format_value(assumed[k])
+    std = scenario.measurement.noise_std
+    cols["channels"] = "+".join(scenario.measurement.channels)
+    cols["noise_std"] = format_value(std)
+    cols["reference"] = scenario.reference.kind
+    cols["duration"] = scenario.duration
+    cols["control_period"] = scenario.control_period
+    cols["timestep"] = rt.plant_arm.model.opt.timestep
+    cols["delay"] = scenario.delay
+    return cols
+
+
+def run_task(task: Task) -> TaskResult:
+    """Run one episode and make its results row (the worker function of every executor)."""
+    suite = task.suite
+    scenario = suite.scenarios[task.scenario_index]
+    spec: ControllerSpec = suite.controllers[task.controller_index]
+    ep = run_episode(scenario, spec, task.seed)
+    row: dict[str, Any] = {"scenario": scenario.name, "controller": spec.name, "seed": task.seed,
+                           "seed_index": task.seed_index, "status": ep.status}
+    row.update(ep.metrics)
+    row["t_end"] = ep.t_end
+    row["message"] = ep.message
+    row.update(scenario_columns(scenario, _override_keys(suite)))
+    row.update({f"axis_{k.replace('.', '_')}": v for k, v in scenario.axes})
+    row.update(provenance())
+    row["scenario_hash"] = scenario.hash()
+    row["wall_time"] = ep.wall_time
+    ident = runtime_for(scenario)._identified
+    return TaskResult(row, ep if task.keep_series else None, ident.shaping.to_dict() if ident is not None else None)
+
+
+def _crash_row(task: Task, message: str) -> dict:
+    scenario = task.suite.scenarios[task.scenario_index]
+    row: dict[str, Any] = {"scenario": scenario.name, "controller": task.suite.controllers[task.controller_index].name,
+                           "seed": task.seed, "seed_index": task.seed_index, "status": "error"}
+    row.update({k: float("nan") for k in METRICS})
+    row.update(t_end=0.0, message=message)
+    row.update(provenance())
+    row["scenario_hash"] = scenario.hash()
+    return row
+
+
+def check_output_dir(out: Path) -> Path:
+    """Create ``out`` if needed and check that it can be written (raises OutputError)."""
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".flexbench-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise OutputError(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
+    return out
+
+
+@dataclass
+class SuiteRun:
+    """What :func:`run_suite` produced."""
+
+    out: Path
+    rows: list[dict]
+    n_run: int
+    interrupted: bool = False
+
+
+def tasks_of(suite: Suite) -> list[Task]:
+    """All episodes of ``suite`` in canonical order (scenario, controller, seed)."""
+    seeds = episode_seeds(suite.seed, suite.seeds)
+    return [Task(suite, i, j, k, seeds[k], keep_series=(k == 0))
+            for i in range(len(suite.scenarios)) for j in range(len(suite.controllers)) for k in range(suite.seeds)]
+
+
+def run_suite(suite: Suite, out: Path, *, jobs: int = 1, executor: str = "process", address: str | None = None,
+              resume: bool = False, progress: Callable[[int, int, int], None] | None = None,
+              snapshot_every: float = 2.0, record: bool = True, report: bool = True) -> SuiteRun:
+    """Run every missing episode of ``suite`` and write the results, recording and report to ``out``.
+
+    Parameters
+    ----------
+    jobs : int
+        Worker processes (1: in this process).
+    executor : str
+        ``process``, ``serial`` or ``ray``.
+    resume : bool
+        Keep the finished episodes of an earlier run in ``out`` (same suite hash) and run the rest.
+    progress : callable ``(done, total, failures)``, optional
+    """
+    out = check_output_dir(out)
+    all_tasks = tasks_of(suite)
+    journal = Journal(out / "episodes.jsonl", suite.name, suite_hash(suite), resume)
+    todo = [t for t in all_tasks if t.key not in journal]
+    meta = {"suite": suite.name, "description": suite.description, "source": suite.source,
+            "suite_hash": suite_hash(suite), "seed": suite.seed, "seeds": suite.seeds, "report": suite.report,
+            "scenarios": [s.to_dict() for s in suite.scenarios],
+            "controllers": [{"name": c.name, "params": dict(c.params)} for c in suite.controllers],
+            **provenance()}
+    order = {t.key: n for n, t in enumerate(all_tasks)}
+
+    def snapshot() -> list[dict]:
+        rows = sorted(journal.rows.values(), key=lambda r: order.get(Journal.key(r), len(order)))
+        write_snapshots(out, rows, meta)
+        return rows
+
+    total, done = len(all_tasks), len(all_tasks) - len(todo)
+    failures = sum(1 for r in journal.rows.values() if r.get("status") != "ok")
+    if progress:
+        progress(done, total, failures)
+    ex = make_executor(executor, jobs, address) if todo else None
+    last = time.monotonic()
+    interrupted = False
+    try:
+        if ex is not None:
+            for task, res in ex.run(run_task, todo):
+                if isinstance(res, WorkerCrash):
+                    row = _crash_row(task, res.message)
+                else:
+                    row = res.row
+                    if res.episode is not None:
+                        save_series(out, res.episode, task.seed_index)
+                    if res.shaping is not None:
+                        _save_identification(out, suite.scenarios[task.scenario_index].name, res.shaping)
+                journal.append(row)
+                done += 1
+                failures += row["status"] != "ok"
+                if progress:
+                    progress(done, total, failures)
+                if time.monotonic() - last > snapshot_every:
+                    snapshot()
+                    last = time.monotonic()
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        if ex is not None:
+            ex.close()
+        rows = snapshot()
+        journal.close()
+    if interrupted:
+        return SuiteRun(out, rows, len(todo), interrupted=True)
+    if record or report:
+        _finish(suite, out, rows, record=record, report=report)
+    return SuiteRun(out, rows, len(todo))
+
+
+def _save_identification(out: Path, scenario: str, shaping: dict) -> None:
+    from .results import atomic_write_text
+
+    d = out / "identification"
+    d.mkdir(exist_ok=True)
+    p = d / f"{scenario}.json"
+    if not p.exists():
+        atomic_write_text(p, json.dumps(shaping, indent=1) + "\n")
+
+
+def _finish(suite: Suite, out: Path, rows: list[dict], *, record: bool, report: bool) -> None:
+    from .results import iter_series, load_series
+
+    episodes = [load_series(p) for p in iter_series(out)]
+    names = {s.name for s in suite.scenarios}
+    episodes = [e for e in episodes if e.scenario in names]
+    if record:
+        from .recording import write_recording
+
+        arms = {s.name: runtime_for(s).plant_arm for s in suite.scenarios}
+        write_recording(out / f"{suite.name}.rrd", suite.name, episodes, arms)
+    if report:
+        from .report import write_report
+
+        write_report(out, suite=suite, rows=rows, episodes=episodes)
+
+
+def validate_episode_count(suite: Suite, max_episodes: int, yes: bool) -> None:
+    """Refuse a suite larger than ``max_episodes`` unless ``yes``."""
+    if suite.n_episodes > max_episodes and not yes:
+        raise ScenarioError(f"suite {suite.name!r} has {suite.n_episodes} episodes, more than --max-episodes "
+                            f"{max_episodes}; pass --yes to run it")

@@ -1,0 +1,1 @@
+"""The MJCF models shipped with flexbench (package data; see docs/models.md)."""
