@@ -44,6 +44,7 @@ __all__ = [
     "load_arm",
     "DEFAULT_CHAIN_JOINT",
     "fast_index",
+    "batch_model",
 ]
 
 _CHAIN_RE = re.compile(r"^chain:(\d+)$")
@@ -444,6 +445,8 @@ class ArmModel:
     tip_sites: np.ndarray
     source: str = ""
     params: dict = field(default_factory=dict)
+    #: MJCF of the compiled spec (overrides applied), to build related models such as batches.
+    xml: str = ""
 
     @property
     def stiffness(self) -> np.ndarray:
@@ -488,7 +491,30 @@ def compile_arm(spec: mujoco.MjSpec, source: str = "model") -> ArmModel:
     )
     _check_springs(arm)
     arm.params = _read_params(arm)
+    arm.xml = spec.to_xml()
     return arm
+
+
+def batch_model(arm: ArmModel, k: int) -> mujoco.MjModel:
+    """One MjModel holding ``k`` independent copies of ``arm`` (prefixes ``c0_`` ... ``c{k-1}_``).
+
+    One ``mj_inverse`` on it evaluates the arm's inverse dynamics at ``k`` states: cheaper than
+    ``k`` calls from Python. The copies' DOFs follow each other in the order of ``arm``'s.
+    """
+    parent = mujoco.MjSpec()
+    first = mujoco.MjSpec.from_string(arm.xml)
+    parent.option.timestep = first.option.timestep
+    parent.option.integrator = first.option.integrator
+    parent.option.gravity = first.option.gravity
+    parent.compiler.degree = False
+    for c in range(k):
+        child = first if c == 0 else mujoco.MjSpec.from_string(arm.xml)
+        frame = parent.worldbody.add_frame()
+        for body in list(child.worldbody.bodies):
+            frame.attach_body(body, f"c{c}_", "")
+    model = parent.compile()
+    model.opt.disableflags = arm.model.opt.disableflags
+    return model
 
 
 def _check_springs(arm: ArmModel) -> None:

@@ -19,7 +19,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from .arm import ArmModel, ArmOverrides, fast_index, load_arm
+from .arm import ArmModel, ArmOverrides, batch_model, fast_index, load_arm
 from .errors import ModelError
 
 __all__ = ["NominalModel"]
@@ -46,6 +46,7 @@ class NominalModel:
         self._th_q, self._ph_q = fast_index(arm.theta_qpos), fast_index(arm.phi_qpos)
         self._th_v, self._ph_v = fast_index(arm.theta_dof), fast_index(arm.phi_dof)
         self._M = np.zeros((m.nv, m.nv))
+        self._DfDq, self._DfDv = np.zeros((m.nv, m.nv)), np.zeros((m.nv, m.nv))
         mujoco.mj_forward(m, d)
         mujoco.mj_fullM(m, d, self._M)
         #: Rotor inertia J_m (kg m^2).
@@ -62,6 +63,7 @@ class NominalModel:
         self.torque_limit = arm.torque_limit
         self._J_m_diag = np.diag(self.J_m)
         self._zeros = np.zeros(n)
+        self._batch = None   # (k, model, data, views...) of the k-copy model of link_torque_batch
         self._M_ll = (self._th_v, self._th_v) if isinstance(self._th_v, slice) else np.ix_(arm.theta_dof,
                                                                                               arm.theta_dof)
         self._bind()
@@ -77,8 +79,11 @@ class NominalModel:
         self._qacc[:] = 0.0
 
     def __getstate__(self) -> dict:
-        # The views must follow the MjData through copies and pickles: drop them, rebind after.
-        return {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+        # The views must follow the MjData through copies and pickles: drop them (and the batch
+        # model, rebuilt on use), rebind after.
+        state = {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+        state["_batch"] = None
+        return state
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
@@ -108,23 +113,60 @@ class NominalModel:
         mujoco.mj_fullM(self.model, self._data, self._M)
         return self._M[self._M_ll], self._qfrc_inverse[self._th_v]
 
-    def _solve(self, J: np.ndarray, r: np.ndarray) -> np.ndarray:
+    def solve(self, J: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """``J^-1 r`` for an (n, n) inertia matrix (a division for one joint: numpy's solve is slow)."""
         return r / J[0, 0] if self.n == 1 else np.linalg.solve(J, r)
 
     # -- the reduced model ---------------------------------------------------------------------
 
     def link_torque(self, theta: np.ndarray, theta_dot: np.ndarray, theta_ddot: np.ndarray,
-                    out: np.ndarray | None = None) -> np.ndarray:
+                    out: np.ndarray | None = None, inertia_out: np.ndarray | None = None) -> np.ndarray:
         """Link inverse dynamics ``J_l(theta) theta'' + n(theta, theta')`` (N m).
 
         This is the elastic torque psi that moves the links along (theta, theta', theta'').
-        Written into ``out`` if given.
+        Written into ``out`` if given; ``J_l(theta)`` is written into ``inertia_out``, shape (n, n),
+        if given (from the same evaluation, at little extra cost).
         """
         self._set(theta, theta_dot, theta_ddot)
         mujoco.mj_inverse(self.model, self._data)
+        if inertia_out is not None:
+            mujoco.mj_fullM(self.model, self._data, self._M)
+            inertia_out[:] = self._M[self._M_ll]
         if out is None:
             return self._qfrc_inverse[self._th_v].copy()
         out[:] = self._qfrc_inverse[self._th_v]
+        return out
+
+    def link_torque_batch(self, theta: np.ndarray, theta_dot: np.ndarray, theta_ddot: np.ndarray,
+                          out: np.ndarray, inertia_out: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`link_torque` at ``k`` states at once (rows), in one MuJoCo call on a model with ``k``
+        copies of the arm (built on first use).
+
+        Parameters
+        ----------
+        theta, theta_dot, theta_ddot : ndarray, shape (k, n)
+        out : ndarray, shape (k, n)
+            Receives the torques (N m).
+        inertia_out : ndarray, shape (n, n), optional
+            Receives J_l at the first state.
+        """
+        k = theta.shape[0]
+        if self._batch is None or self._batch[0] != k:
+            bm = batch_model(self.arm, k)
+            bd = mujoco.MjData(bm)
+            nq, nv = self.model.nq, self.model.nv
+            self._batch = (k, bm, bd, bd.qpos.reshape(k, nq), bd.qvel.reshape(k, nv), bd.qacc.reshape(k, nv),
+                           bd.qfrc_inverse.reshape(k, nv), np.zeros((bm.nv, bm.nv)))
+        _, bm, bd, qpos, qvel, qacc, frc, M = self._batch
+        qpos[:, self._th_q] = theta
+        qpos[:, self._ph_q] = theta
+        qvel[:, self._th_v] = theta_dot
+        qacc[:, self._th_v] = theta_ddot
+        mujoco.mj_inverse(bm, bd)
+        out[:] = frc[:, self._th_v]
+        if inertia_out is not None:
+            mujoco.mj_fullM(bm, bd, M)
+            inertia_out[:] = M[self._M_ll]
         return out
 
     def link_inertia(self, theta: np.ndarray) -> np.ndarray:
@@ -149,28 +191,56 @@ class NominalModel:
     def link_acceleration(self, theta: np.ndarray, theta_dot: np.ndarray, psi: np.ndarray) -> np.ndarray:
         """theta'' of the links under the elastic torque ``psi`` (N m): ``J_l^-1 (psi - n)`` (rad/s^2)."""
         J_l, bias = self._link_terms(theta, theta_dot)
-        return self._solve(J_l, psi - bias)
+        return self.solve(J_l, psi - bias)
 
     def rigid_acceleration(self, theta: np.ndarray, theta_dot: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """theta'' of the rigid model under the motor torque ``tau`` (rad/s^2)."""
         J_l, bias = self._link_terms(theta, theta_dot)
-        return self._solve(J_l + self._J_m_diag, tau - bias - self.B_m * theta_dot)
+        return self.solve(J_l + self._J_m_diag, tau - bias - self.B_m * theta_dot)
 
-    def rigid_acceleration_jacobian(self, theta: np.ndarray, theta_dot: np.ndarray, tau: np.ndarray,
-                                    h: float = 1e-6) -> np.ndarray:
-        """d theta''/d(theta, theta') of the rigid model at fixed ``tau`` (central differences).
+    def _inverse_jacobians(self, theta: np.ndarray, theta_dot: np.ndarray, theta_ddot: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray]:
+        """d/d theta and d/d theta' of the link inverse dynamics f = J_l theta'' + n at (theta, theta', theta'').
+
+        MuJoCo's ``mjd_inverseFD`` (forward differences in C). The rotors are tied to their carrier
+        (phi = theta), so d/d theta_j is the sum of the theta_j and phi_j columns.
+        """
+        m, d = self.model, self._data
+        self._set(theta, theta_dot, theta_ddot)
+        integrator = m.opt.integrator
+        m.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER   # mjd_inverseFD refuses RK4; no step is taken
+        try:
+            mujoco.mjd_inverseFD(m, d, 1e-7, 0, self._DfDq, self._DfDv, None, None, None, None, None)
+        finally:
+            m.opt.integrator = integrator
+        th, ph = self.arm.theta_dof, self.arm.phi_dof
+        Fq, Fv = self._DfDq.T, self._DfDv.T          # MuJoCo's outputs are transposed
+        return Fq[np.ix_(th, th)] + Fq[np.ix_(th, ph)], Fv[np.ix_(th, th)]
+
+    def rigid_acceleration_jacobian(self, theta: np.ndarray, theta_dot: np.ndarray, tau: np.ndarray
+                                    ) -> np.ndarray:
+        """d theta''/d(theta, theta') of the rigid model at fixed ``tau``.
+
+        ``a = (J_l + J_m)^-1 (tau - n - B_m theta')``, so ``da/dx = -(J_l + J_m)^-1 (df/dx + [0, B_m])``
+        with ``f = J_l a + n`` differentiated at the acceleration ``a`` itself.
 
         Returns
         -------
         ndarray, shape (n, 2n)
             Columns ``[d/d theta, d/d theta']`` (1/s^2 and 1/s).
         """
-        return _central_jacobian(lambda a, b: self.rigid_acceleration(a, b, tau), theta, theta_dot, h)
+        a = self.rigid_acceleration(theta, theta_dot, tau)
+        J = self.link_inertia(theta) + self._J_m_diag
+        dq, dv = self._inverse_jacobians(theta, theta_dot, a)
+        return -np.linalg.solve(J, np.hstack([dq, dv + np.diag(self.B_m)]))
 
-    def link_acceleration_jacobian(self, theta: np.ndarray, theta_dot: np.ndarray, psi: np.ndarray,
-                                   h: float = 1e-6) -> np.ndarray:
+    def link_acceleration_jacobian(self, theta: np.ndarray, theta_dot: np.ndarray, psi: np.ndarray
+                                   ) -> np.ndarray:
         """d theta''/d(theta, theta') of the links at fixed elastic torque ``psi``, shape (n, 2n)."""
-        return _central_jacobian(lambda a, b: self.link_acceleration(a, b, psi), theta, theta_dot, h)
+        a = self.link_acceleration(theta, theta_dot, psi)
+        J_l = self.link_inertia(theta)
+        dq, dv = self._inverse_jacobians(theta, theta_dot, a)
+        return -np.linalg.solve(J_l, np.hstack([dq, dv]))
 
     def fast_subsystem(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The fast (elastic) subsystem (11) in the coordinates xi = J_l^-1 psi_f, at ``theta``.
@@ -237,12 +307,3 @@ class NominalModel:
         """A fresh MjData of the nominal model, for controllers that simulate it (e.g. observers)."""
         return mujoco.MjData(self.model)
 
-
-def _central_jacobian(f, theta: np.ndarray, theta_dot: np.ndarray, h: float) -> np.ndarray:
-    n = len(theta)
-    jac = np.empty((n, 2 * n))
-    for j in range(2 * n):
-        d = np.zeros(2 * n)
-        d[j] = h
-        jac[:, j] = (f(theta + d[:n], theta_dot + d[n:]) - f(theta - d[:n], theta_dot - d[n:])) / (2 * h)
-    return jac

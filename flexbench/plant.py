@@ -18,14 +18,14 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from .arm import ArmModel
+from .arm import ArmModel, fast_index
 from .errors import ScenarioError
 from .measurement import MeasurementSpec
 
 __all__ = ["Plant", "PlantRun"]
 
 # Divergence and torque checks run once per block of control steps, vectorised over the block.
-_BLOCK = 64
+_BLOCK = 256
 _BAD_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
                  mujoco.mjtWarning.mjWARN_BADQVEL)
 
@@ -207,8 +207,12 @@ class Plant:
         T = np.zeros(N, dtype=np.int64)
         TEL = None if telemetry is None else np.zeros((N, telemetry.size))
         qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
-        iy, shape, delay, n_sub = self._y_index, (n,), self.delay, self.n_sub
+        iy, shape, delay, n_sub = fast_index(self._y_index), (n,), self.delay, self.n_sub
         step, clock = mujoco.mj_step, time.perf_counter_ns
+        # Python lists of row views and floats: indexing them is several times cheaper than numpy's.
+        X_rows, U_rows, noise_rows, ref_rows = list(X), list(U), list(noise), list(ref)
+        tel_rows = None if TEL is None else list(TEL)
+        t_list = times.tolist()
         warn0 = self._warning_count()
         ctrl[:] = self._hold
         status, message, k_end = "ok", "", N
@@ -217,12 +221,12 @@ class Plant:
             while k0 < N:
                 k1 = min(k0 + _BLOCK, N)
                 for k in range(k0, k1):
-                    xk = X[k]
+                    xk = X_rows[k]
                     xk[:nq] = qpos
                     xk[nq:] = qvel
-                    y = xk[iy] + noise[k]
+                    y = xk[iy] + noise_rows[k]
                     t0 = clock()
-                    u = policy(times[k], y, ref[k])
+                    u = policy(t_list[k], y, ref_rows[k])
                     T[k] = clock() - t0
                     try:
                         ushape = u.shape
@@ -231,9 +235,9 @@ class Plant:
                         ushape = u.shape
                     if ushape != shape:
                         raise _BadOutput(f"controller returned a torque of shape {ushape}, expected {shape}")
-                    U[k] = u
-                    if TEL is not None:
-                        TEL[k] = telemetry
+                    U_rows[k][:] = u
+                    if tel_rows is not None:
+                        tel_rows[k][:] = telemetry
                     if not delay:
                         ctrl[:] = u
                     step(m, d, n_sub)

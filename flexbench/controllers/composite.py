@@ -21,7 +21,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..estimation.ekf import ContinuousDiscreteEKF
-from ..estimation.process import ElasticProcess
+from ..estimation.process import ElasticInput, ElasticProcess
 from .base import Context, register
 from .fast_law import fast_gain
 from .slow import SlowController, measurement_covariance
@@ -82,44 +82,46 @@ class CompositeController(SlowController):
         x0 = np.r_[theta0, np.zeros(n), nom.rest_state(theta0), np.zeros(n)]
         P0 = np.diag(np.r_[np.full(n, 1e-6), np.full(n, 1e-4), np.full(n, 1e-6), np.full(n, 1e-4)])
         self.ekf = ContinuousDiscreteEKF(process, H, R, context.dt, x0, P0, p.jacobian_period, p.stock_update)
-        self._y = np.zeros(H.shape[0])
-        self._K = nom.K
+        # One channel: pass its slice of y straight on; several: gather them in order.
+        entries = np.arange(context.layout.size)
+        self._z_index = (self._channels[0] if len(channels) == 1
+                         else np.concatenate([entries[sl] for sl in self._channels]))
+        self._input = ElasticInput(np.zeros(n))
         self._lim = nom.torque_limit
         A_b, A_a, B = nom.fast_subsystem(theta0)
         self.K_f = fast_gain(A_b, A_a, B, p.weights)
-        self._J_l0_inv = np.linalg.inv(nom.link_inertia(theta0))
+        J_l0 = nom.link_inertia(theta0)
+        # [psi; psi'] = K_x x with psi = K (phi - theta); xi = J_l0^-1 [psi - psi_s0; psi' - psi_s0'].
+        K = np.diag(nom.K)
+        K_x = np.block([[-K, np.zeros((n, n)), K, np.zeros((n, n))], [np.zeros((n, n)), -K, np.zeros((n, n)), K]])
+        J_inv = np.kron(np.eye(2), np.linalg.inv(J_l0))
+        self._G_x, self._G_s, self._J_l0 = J_inv @ K_x, J_inv, J_l0
         self._xi = np.zeros(2 * n)
 
     def _correct(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n, z = self.n, self._y
-        for i, sl in enumerate(self._channels):
-            z[i * n:(i + 1) * n] = y[sl]
-        self._innovation = self.ekf.correct(z)
+        self._innovation = self.ekf.correct(y[self._z_index])
         x = self.ekf.state
-        return x[:n], x[n:2 * n]
+        return x[:self.n], x[self.n:2 * self.n]
 
     def _fast(self, tau_s: np.ndarray) -> np.ndarray:
-        n, x, terms = self.n, self.ekf.state, self.law.terms
-        psi_f = self._K * (x[2 * n:3 * n] - x[:n]) - terms.psi_s0            # psi - psi_s0
-        psi_f_dot = self._K * (x[3 * n:] - x[n:2 * n]) - terms.psi_s0_dot    # psi' - psi_s0'
-        xi = self._xi
-        xi[:n] = self._J_l0_inv @ psi_f
-        xi[n:] = self._J_l0_inv @ psi_f_dot
+        terms = self.law.terms
+        # xi = J_l0^-1 psi_f with psi_f = psi - psi_s0, and its rate from psi' - psi_s0'.
+        self._xi = xi = self._G_x @ self.ekf.state - self._G_s @ np.concatenate((terms.psi_s0, terms.psi_s0_dot))
         return -(self.K_f @ xi)
 
     def _propagate(self, tau: np.ndarray, tau_f: np.ndarray) -> None:
         # The observer's model is driven by the whole motor torque (as far as the controller knows
-        # it: the command clipped to the nominal torque limit).
-        self.ekf.propagate(np.clip(tau, -self._lim, self._lim))
+        # it: the command clipped to the nominal torque limit). The link acceleration at the
+        # estimate is J_l^-1 (psi - n) = v + J_l^-1 psi_f, with J_l and v from the slow law's own
+        # evaluation at the same estimate (psi_s0 = J_l v + n), so no model call is needed here.
+        u = self._input
+        u.tau = np.minimum(np.maximum(tau, -self._lim), self._lim)   # np.clip is slow on tiny arrays
+        psi_f = self._J_l0 @ self._xi[:self.n]
+        u.link_accel = self.law.terms.v + self.nominal.solve(self.law.J_l, psi_f)
+        self.ekf.propagate(u)
 
-    def _init_telemetry(self) -> None:
-        n = self.n
-        nz = self.ekf.dim_z
-        self.tm = self.declare_telemetry(theta_hat=n, theta_dot_hat=n, xi_hat=n, xi_dot_hat=n, tau_s0=n,
-                                         eps_tau_s1=n, tau_f=n, P_diag=4 * n, innovation=nz)
-        self._innovation = np.zeros(nz)
+    def _fast_telemetry(self) -> dict[str, int]:
+        return {"xi_hat": self.n, "xi_dot_hat": self.n}
 
-    def _record(self, theta: np.ndarray, theta_dot: np.ndarray, tau_f: np.ndarray) -> None:
-        super()._record(theta, theta_dot, tau_f)
-        self.tm.xi_hat[:] = self._xi[:self.n]
-        self.tm.xi_dot_hat[:] = self._xi[self.n:]
+    def _fast_signals(self) -> tuple[np.ndarray, ...]:
+        return (self._xi,)

@@ -47,7 +47,7 @@ class SlowParams:
     lp: float | tuple[float, ...] = 16.0
     lv: float | tuple[float, ...] = 8.0
     accel_noise: float = 1e-3
-    jacobian_period: int = 20
+    jacobian_period: int = 50
     stock_update: bool = False
 
     def __post_init__(self) -> None:
@@ -132,20 +132,24 @@ class SlowController(Controller):
         n = self.n
         dim = self.ekf.dim_x if self.ekf is not None else 0
         nz = self.ekf.dim_z if self.ekf is not None else 0
-        self.tm = self.declare_telemetry(theta_hat=n, theta_dot_hat=n, tau_s0=n, eps_tau_s1=n, tau_f=n,
-                                         P_diag=dim, innovation=nz)
+        # Signals in the order _signals() returns them: one concatenation per step fills the buffer.
+        self.declare_telemetry(theta_hat=n, theta_dot_hat=n, **self._fast_telemetry(), tau_s0=n,
+                               eps_tau_s1=n, tau_f=n, P_diag=dim, innovation=nz)
         self._innovation = np.zeros(nz)
 
+    def _fast_telemetry(self) -> dict[str, int]:
+        """Widths of the fast-variable estimates in the telemetry (none for the slow controllers)."""
+        return {}
+
+    def _fast_signals(self) -> tuple[np.ndarray, ...]:
+        return ()
+
     def _record(self, theta: np.ndarray, theta_dot: np.ndarray, tau_f: np.ndarray) -> None:
-        tm, terms = self.tm, self.law.terms
-        tm.theta_hat[:] = theta
-        tm.theta_dot_hat[:] = theta_dot
-        tm.tau_s0[:] = terms.tau_s0
-        tm.eps_tau_s1[:] = terms.eps_tau_s1
-        tm.tau_f[:] = tau_f
+        terms = self.law.terms
+        parts = (theta, theta_dot, *self._fast_signals(), terms.tau_s0, terms.eps_tau_s1, tau_f)
         if self.ekf is not None:
-            tm.P_diag[:] = self.ekf.P.diagonal()
-            tm.innovation[:] = self._innovation
+            parts += (self.ekf.P.diagonal(), self._innovation)
+        np.concatenate(parts, out=self.telemetry)
 
     # -- the control law -----------------------------------------------------------------------
 

@@ -58,9 +58,9 @@ class SlowTerms:
 
 
 def _taylor_rows(h: float) -> np.ndarray:
-    """Rows giving (theta, theta', theta'') at s = +h and s = -h from [theta, theta', v, v', v'']."""
+    """Rows giving (theta, theta', theta'') at s = 0, +h and -h from [theta, theta', v, v', v'']."""
     rows = []
-    for s in (h, -h):
+    for s in (0.0, h, -h):
         rows += [[1, s, s**2 / 2, s**3 / 6, s**4 / 24],
                  [0, 1, s, s**2 / 2, s**3 / 6],
                  [0, 0, 1, s, s**2 / 2]]
@@ -101,6 +101,8 @@ class SlowLaw:
         self._taylor = _taylor_rows(self.h)
         self._D = np.zeros((5, n))
         self._Psi = np.zeros((3, n))      # psi_s0 at 0, +h, -h
+        #: J_l at the last state estimate (kg m^2), shape (n, n).
+        self.J_l = np.zeros((n, n))
         # E tau_s1 = E (B_m psi' + J_m psi'') with central differences of psi at 0, +h, -h.
         h = self.h
         self._W = np.stack([eps * (-2 * J_m / h**2),                  # weight of psi(0)
@@ -118,17 +120,20 @@ class SlowLaw:
         # rows 2..4: v, v', v'' = theta_d'' + e2, theta_d''' + e3, theta_d'''' + e4
         np.add(ref[2:], self._C_e * (theta - ref[0]) + self._C_de * (theta_dot - ref[1]), out=D[2:])
         v = D[2].copy()
-        link_torque, Psi = self.nominal.link_torque, self._Psi
-        psi = link_torque(theta, theta_dot, v, out=Psi[0])             # (14)
+        Psi = self._Psi
+        if not self.corrective:
+            psi = self.nominal.link_torque(theta, theta_dot, v, out=Psi[0], inertia_out=self.J_l)   # (14)
+        else:
+            # theta, theta', theta'' at 0, +h and -h on the Taylor path of the reduced closed loop,
+            # and psi_s0 at the three points in one batched evaluation.
+            X = (self._taylor @ D).reshape(3, 3, -1)
+            self.nominal.link_torque_batch(X[:, 0], X[:, 1], X[:, 2], Psi, inertia_out=self.J_l)
+            psi = Psi[0]                                                # (14)
         tau_s0 = psi + self._J_m * v + self._B_m * theta_dot           # (17)
         t = self.terms
         t.tau_s0, t.psi_s0, t.v = tau_s0, psi, v
         if not self.corrective:
             return tau_s0
-        # theta, theta', theta'' at +h and -h on the Taylor path of the reduced closed loop.
-        X = self._taylor @ D
-        link_torque(X[0], X[1], X[2], out=Psi[1])
-        link_torque(X[3], X[4], X[5], out=Psi[2])
         eps_tau_s1 = (self._W * Psi).sum(axis=0)                       # E (21)
         t.eps_tau_s1 = eps_tau_s1
         t.psi_s0_dot = (Psi[1] - Psi[2]) * self._half_over_h           # (19), E terms neglected

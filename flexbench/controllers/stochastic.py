@@ -123,14 +123,9 @@ class StochasticController(SlowController):
     def _fast(self, tau_s: np.ndarray) -> np.ndarray:
         return -(self.K_f @ self.ekf.state[2 * self.n:])           # tau_f = K_p xi_hat + K_v xi_hat'
 
-    def _init_telemetry(self) -> None:
-        n = self.n
-        self.tm = self.declare_telemetry(theta_hat=n, theta_dot_hat=n, xi_hat=n, xi_dot_hat=n, tau_s0=n,
-                                         eps_tau_s1=n, tau_f=n, P_diag=4 * n, innovation=n)
-        self._innovation = np.zeros(n)
+    def _fast_telemetry(self) -> dict[str, int]:
+        return {"xi_hat": self.n, "xi_dot_hat": self.n}
 
-    def _record(self, theta: np.ndarray, theta_dot: np.ndarray, tau_f: np.ndarray) -> None:
-        super()._record(theta, theta_dot, tau_f)
+    def _fast_signals(self) -> tuple[np.ndarray, ...]:
         x = self.ekf.state
-        self.tm.xi_hat[:] = x[2 * self.n:3 * self.n]
-        self.tm.xi_dot_hat[:] = x[3 * self.n:]
+        return (x[2 * self.n:3 * self.n], x[3 * self.n:])

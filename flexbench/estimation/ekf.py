@@ -21,6 +21,8 @@ import numpy as np
 import scipy.linalg
 from filterpy.kalman import ExtendedKalmanFilter
 
+from ..arm import fast_index
+
 __all__ = ["Process", "ContinuousDiscreteEKF", "discretize"]
 
 
@@ -41,13 +43,16 @@ class Process(Protocol):
         """df/dx at (x, u), shape (dim, dim)."""
 
 
-def discretize(A: np.ndarray, S: np.ndarray, dt: float, rtol: float = 1e-13,
-               max_terms: int = 30) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def discretize(A: np.ndarray, S: np.ndarray, dt: float, tol: float = 1e-13
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Discretise ``x' = A x + w`` (``w`` white, intensity ``S``) over ``dt``.
 
-    Power series, summed until the terms fall below ``rtol`` relative to the sums (``A dt`` is small
-    at control rates: a few terms reach machine precision); ``tests/test_estimation.py`` checks them
-    against scipy's ``expm`` and the Van Loan method.
+    F and Gamma from one exponential, ``exp([[A, I], [0, 0]] dt) = [[F, Gamma], [0, I]]``, by its
+    power series (Horner) with as many terms as the norm needs for the relative accuracy ``tol`` (a
+    dozen at most at control rates; longer steps are halved and doubled back exactly). Q_d by its
+    series ``sum_k dt^(k+1)/(k+1)! L^k(S)``, ``L(X) = A X + X A^T``, to fourth order: it is a design
+    covariance, and the truncation error is ``O(||A dt||^4)`` relative. tests/test_estimation.py
+    checks all three against scipy's ``expm`` and the Van Loan method.
 
     Returns
     -------
@@ -59,28 +64,27 @@ def discretize(A: np.ndarray, S: np.ndarray, dt: float, rtol: float = 1e-13,
         ``int_0^dt exp(A s) S exp(A^T s) ds``.
     """
     n = A.shape[0]
-    if np.abs(A).sum(axis=0).max() * dt > 1.0:   # too large for the series: exact block exponentials
-        E1 = scipy.linalg.expm(np.block([[A, np.eye(n)], [np.zeros((n, n)), np.zeros((n, n))]]) * dt)
-        E2 = scipy.linalg.expm(np.block([[-A, S], [np.zeros((n, n)), A.T]]) * dt)
-        Q_d = E2[n:, n:].T @ E2[:n, n:]
-        return E1[:n, :n], E1[:n, n:], 0.5 * (Q_d + Q_d.T)
-    Adt = A * dt
-    term = np.eye(n)              # (A dt)^k / k!
-    F = np.eye(n)
-    Gamma = np.eye(n) * dt        # dt sum_k (A dt)^k / (k+1)!
-    L = np.array(S, dtype=float)  # L^k(S), L(X) = A X + X A^T: the derivatives of the Q integrand
-    coef = dt                     # dt^(k+1) / (k+1)!
-    Q_d = L * dt
-    for k in range(1, max_terms):
-        term = term @ Adt / k
-        F += term
-        Gamma += term * (dt / (k + 1))
-        L = A @ L + L @ A.T
-        coef *= dt / (k + 1)
-        Q_d += coef * L
-        if np.abs(term).max() < rtol and coef * np.abs(L).max() <= rtol * np.abs(Q_d).max():
-            break
-    return F, Gamma, 0.5 * (Q_d + Q_d.T)
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n] = A * dt
+    M[:n, n:] = np.eye(n) * dt
+    norm = float(np.abs(M).sum(axis=0).max())
+    if norm > 0.5:
+        # F(2h) = F(h)^2, Gamma(2h) = Gamma(h) + F(h) Gamma(h), Q(2h) = Q(h) + F(h) Q(h) F(h)^T.
+        F, Gamma, Q_d = discretize(A, S, dt / 2, tol)
+        return F @ F, Gamma + F @ Gamma, Q_d + F @ Q_d @ F.T
+    terms, bound = 1, norm
+    while bound > tol and terms < 30:   # bound on the first omitted term, norm^(k+1) / (k+1)!
+        terms += 1
+        bound *= norm / terms
+    eye = np.eye(2 * n)
+    E = eye + M / terms
+    for k in range(terms - 1, 0, -1):
+        E = eye + (M @ E) / k
+    L1 = A @ S + S @ A.T
+    L2 = A @ L1 + L1 @ A.T
+    L3 = A @ L2 + L2 @ A.T
+    Q_d = S * dt + L1 * (dt**2 / 2) + L2 * (dt**3 / 6) + L3 * (dt**4 / 24)
+    return E[:n, :n].copy(), E[:n, n:].copy(), 0.5 * (Q_d + Q_d.T)
 
 
 class ContinuousDiscreteEKF(ExtendedKalmanFilter):
@@ -104,7 +108,7 @@ class ContinuousDiscreteEKF(ExtendedKalmanFilter):
     """
 
     def __init__(self, process: Process, H: np.ndarray, R: np.ndarray, dt: float, x0: np.ndarray,
-                 P0: np.ndarray, jacobian_period: int = 20, stock_update: bool = False) -> None:
+                 P0: np.ndarray, jacobian_period: int = 50, stock_update: bool = False) -> None:
         H = np.atleast_2d(np.asarray(H, dtype=float))
         super().__init__(dim_x=process.dim, dim_z=H.shape[0])
         self.process = process
@@ -121,6 +125,11 @@ class ContinuousDiscreteEKF(ExtendedKalmanFilter):
         self._Hx = lambda x: H @ x  # noqa: E731
         self._HT = H.T.copy()
         self.stock_update = stock_update
+        # When H only selects states (rows of the identity), index instead of multiplying.
+        rows = np.flatnonzero(H.sum(axis=0))
+        is_sel = (np.all((H == 0) | (H == 1)) and np.all(H.sum(axis=1) == 1) and len(rows) == H.shape[0]
+                  and np.all(np.argmax(H, axis=1)[:-1] < np.argmax(H, axis=1)[1:]))
+        self._sel = fast_index(np.argmax(H, axis=1)) if is_sel else None
 
     def predict_x(self, u: Any = 0) -> None:
         """Propagate the mean over one sample (local linearisation, see module docstring)."""
@@ -131,6 +140,7 @@ class ContinuousDiscreteEKF(ExtendedKalmanFilter):
         """Recompute F, Gamma and Q from the process Jacobian at the current estimate."""
         A = self.process.jacobian(self.x[:, 0], u)
         self.F, self._Gamma, self.Q = discretize(A, self._S, self.dt)
+        self.P = 0.5 * (self.P + self.P.T)
 
     def propagate(self, u: Any) -> None:
         """Prior for the next sample given the input ``u`` held over this one."""
@@ -142,23 +152,31 @@ class ContinuousDiscreteEKF(ExtendedKalmanFilter):
     def correct(self, z: np.ndarray) -> np.ndarray:
         """Posterior given the measurement ``z``, shape (dim_z,); returns the innovation, (dim_z,).
 
-        With ``stock_update`` this is filterpy's ``update``; otherwise the same Joseph-form update,
-        specialised to the linear measurement (no per-call Jacobian callbacks, deepcopy of z or
-        scipy inverse of a 1x1 matrix). Both set ``x, P, K, S, SI, y, x_post, P_post`` alike
-        (tests/test_estimation.py checks they agree).
+        With ``stock_update`` this is filterpy's ``update`` (Joseph form); otherwise the same update
+        specialised to a linear measurement that selects states: ``P - K S K^T`` (equal to the Joseph
+        form for the optimal gain), with no per-call Jacobian callbacks, deepcopy of z, products
+        with H or scipy inverse of a 1x1 matrix. Both set ``x, P, K, S, SI, y, x_post, P_post``
+        alike (tests/test_estimation.py checks they agree).
         """
         if self.stock_update:
             self.update(z.reshape(-1, 1), self._HJ, self._Hx)
             return self.y[:, 0]
-        H, R, P = self.H, self.R, self.P
-        PHT = P @ self._HT
-        S = H @ PHT + R
+        P, sel = self.P, self._sel
+        if sel is None:                       # a general H
+            PHT = P @ self._HT
+            S = self.H @ PHT + self.R
+            hx = self.H @ self.x
+        else:                                 # H selects states: no products with it
+            PHT = P[:, sel]
+            S = PHT[sel] + self.R
+            hx = self.x[sel]
         SI = 1.0 / S if S.shape == (1, 1) else np.linalg.inv(S)
         K = PHT @ SI
-        y = z.reshape(-1, 1) - H @ self.x
+        y = z.reshape(-1, 1) - hx
         self.x = self.x + K @ y
-        I_KH = self._I - K @ H
-        self.P = I_KH @ P @ I_KH.T + K @ R @ K.T
+        # Joseph form (I - K H) P (I - K H)^T + K R K^T, which for the optimal K equals P - K S K^T
+        # (= P - K (P H^T)^T); symmetry is restored at each relinearisation.
+        self.P = P - K @ PHT.T
         self.K, self.S, self.SI, self.y = K, S, SI, y
         self.x_post = self.x
         self.P_post = self.P

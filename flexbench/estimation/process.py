@@ -14,7 +14,7 @@ import numpy as np
 from ..nominal import NominalModel
 from .shaping import ShapingFilter
 
-__all__ = ["RigidShapingProcess", "RigidInput", "ElasticProcess"]
+__all__ = ["RigidShapingProcess", "RigidInput", "ElasticProcess", "ElasticInput"]
 
 
 @dataclass
@@ -64,6 +64,8 @@ class RigidShapingProcess:
             if shaping.n != n:
                 raise ValueError(f"shaping filter has {shaping.n} joints, the model {n}")
             self._La, self._Lb, self._B = shaping.Lambda_a, shaping.Lambda_b, shaping.B
+            # the diagonals, for the per-sample derivative (elementwise is cheaper than matmul)
+            self._la, self._lb, self._b = np.diag(self._La).copy(), np.diag(self._Lb).copy(), np.diag(self._B).copy()
             self.noise_input = np.zeros((self.dim, 2 * n))
             self.noise_input[n:2 * n, :n] = np.eye(n)
             self.noise_input[3 * n:, n:] = np.eye(n)
@@ -72,34 +74,53 @@ class RigidShapingProcess:
             self.noise_input = np.zeros((self.dim, n))
             self.noise_input[n:, :] = np.eye(n)
             self.noise_intensity = np.eye(n) * accel_intensity
-        self._f = np.zeros(self.dim)
+        self._linear = self.jacobian_linear_part()
 
-    def derivative(self, x: np.ndarray, u: RigidInput) -> np.ndarray:
-        n, f = self.n, self._f
-        accel = u.accel
-        if accel is None:
-            accel = self.nominal.rigid_acceleration(x[:n], x[n:2 * n], u.tau_s0)
-        f[:n] = x[n:2 * n]
-        if self.shaping is None:
-            f[n:] = accel
-            return f
-        xi, xi_dot = x[2 * n:3 * n], x[3 * n:]
-        f[n:2 * n] = accel + xi
-        f[2 * n:3 * n] = xi_dot
-        f[3 * n:] = -self._Lb @ xi - self._La @ xi_dot + self._B @ u.tau_f
-        return f
-
-    def jacobian(self, x: np.ndarray, u: RigidInput) -> np.ndarray:
+    def jacobian_linear_part(self) -> np.ndarray:
+        """The Jacobian without the rigid model's block (constant), shape (dim, dim)."""
         n = self.n
         A = np.zeros((self.dim, self.dim))
         A[:n, n:2 * n] = np.eye(n)
-        A[n:2 * n, :2 * n] = self.nominal.rigid_acceleration_jacobian(x[:n], x[n:2 * n], u.tau_s0)
         if self.shaping is not None:
             A[n:2 * n, 2 * n:3 * n] = np.eye(n)
             A[2 * n:3 * n, 3 * n:] = np.eye(n)
             A[3 * n:, 2 * n:3 * n] = -self._Lb
             A[3 * n:, 3 * n:] = -self._La
         return A
+
+    def derivative(self, x: np.ndarray, u: RigidInput) -> np.ndarray:
+        n = self.n
+        accel = u.accel
+        if accel is None:
+            accel = self.nominal.rigid_acceleration(x[:n], x[n:2 * n], u.tau_s0)
+        f = self._linear @ x           # the state-linear part: kinematics, xi in theta'', the filter
+        f[n:2 * n] += accel
+        if self.shaping is not None:
+            f[3 * n:] += self._b * u.tau_f
+        return f
+
+    def jacobian(self, x: np.ndarray, u: RigidInput) -> np.ndarray:
+        n = self.n
+        A = self._linear.copy()
+        A[n:2 * n, :2 * n] = self.nominal.rigid_acceleration_jacobian(x[:n], x[n:2 * n], u.tau_s0)
+        return A
+
+
+@dataclass
+class ElasticInput:
+    """Input of :class:`ElasticProcess` over one sample.
+
+    Attributes
+    ----------
+    tau : ndarray, shape (n,)
+        Motor torque (N m).
+    link_accel : ndarray or None, shape (n,)
+        theta'' of the nominal links at the current estimate, if the caller has it already; else
+        it is evaluated.
+    """
+
+    tau: np.ndarray
+    link_accel: np.ndarray | None = None
 
 
 class ElasticProcess:
@@ -125,32 +146,34 @@ class ElasticProcess:
         self.noise_input[3 * n:, n:] = np.eye(n)
         self.noise_intensity = np.diag(np.r_[np.full(n, accel_intensity), np.full(n, motor_intensity)])
         self._K, self._Jm_inv, self._Bm = nominal.K, 1.0 / nominal.J_m, nominal.B_m
-        self._f = np.zeros(4 * n)
+        # The state-linear part of f: kinematics and the motor rows (the link rows are nonlinear).
+        L = np.zeros((4 * n, 4 * n))
+        L[:n, n:2 * n] = np.eye(n)
+        L[2 * n:3 * n, 3 * n:] = np.eye(n)
+        L[3 * n:, :n] = np.diag(self._Jm_inv * self._K)
+        L[3 * n:, 2 * n:3 * n] = -np.diag(self._Jm_inv * self._K)
+        L[3 * n:, 3 * n:] = -np.diag(self._Jm_inv * self._Bm)
+        self._linear = L
 
-    def derivative(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        n, f = self.n, self._f
-        theta, theta_dot, phi, phi_dot = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
-        psi = self._K * (phi - theta)
-        f[:n] = theta_dot
-        f[n:2 * n] = self.nominal.link_acceleration(theta, theta_dot, psi)
-        f[2 * n:3 * n] = phi_dot
-        f[3 * n:] = self._Jm_inv * (u - self._Bm * phi_dot - psi)
+    def derivative(self, x: np.ndarray, u: ElasticInput) -> np.ndarray:
+        n = self.n
+        f = self._linear @ x
+        if u.link_accel is not None:
+            f[n:2 * n] = u.link_accel
+        else:
+            f[n:2 * n] = self.nominal.link_acceleration(x[:n], x[n:2 * n], self._K * (x[2 * n:3 * n] - x[:n]))
+        f[3 * n:] += self._Jm_inv * u.tau
         return f
 
-    def jacobian(self, x: np.ndarray, u: np.ndarray, h: float = 1e-6) -> np.ndarray:
+    def jacobian(self, x: np.ndarray, u: ElasticInput) -> np.ndarray:
         n = self.n
         theta, theta_dot, phi = x[:n], x[n:2 * n], x[2 * n:3 * n]
-        A = np.zeros((4 * n, 4 * n))
-        A[:n, n:2 * n] = np.eye(n)
-        A[2 * n:3 * n, 3 * n:] = np.eye(n)
+        A = self._linear.copy()
         # Link rows: d/d(theta, theta') of J_l^-1 (psi - n) at fixed psi by central differences, plus
         # the spring's own dependence on theta and phi: d psi/d theta = -K, d psi/d phi = +K.
         psi = self._K * (phi - theta)
-        A[n:2 * n, :2 * n] = self.nominal.link_acceleration_jacobian(theta, theta_dot, psi, h)
+        A[n:2 * n, :2 * n] = self.nominal.link_acceleration_jacobian(theta, theta_dot, psi)
         JK = np.linalg.solve(self.nominal.link_inertia(theta), np.diag(self._K))
         A[n:2 * n, :n] -= JK
         A[n:2 * n, 2 * n:3 * n] = JK
-        A[3 * n:, :n] = np.diag(self._Jm_inv * self._K)
-        A[3 * n:, 2 * n:3 * n] = -np.diag(self._Jm_inv * self._K)
-        A[3 * n:, 3 * n:] = -np.diag(self._Jm_inv * self._Bm)
         return A

@@ -1,0 +1,133 @@
+"""Speed benchmarks, measured in one run on this machine and printed as µs/step and ratios.
+
+    python -m flexbench.benchmarks.speed            # or: python benchmarks/speed.py
+    python -m flexbench.benchmarks.speed --suites   # also the end-to-end suite timings (slower)
+
+1. Harness overhead: a bare Python ``mj_step`` loop against the harness's sampled-data loop
+   (measurement, noise, policy call, timing, recording, divergence checks) with a zero-torque
+   controller, on the same model (the paper's single link, RK4 at 1 ms). Goal: ratio <= 1.5.
+2. Controller cost: µs per control step of each built-in controller (the harness times every call),
+   mean and p99, on the paper's nominal scenario.
+3. With ``--suites``: the ``paper`` suite end to end (a fresh ``flexbench run paper``: identification,
+   all episodes, figures, recording), and episodes/s of a suite at ``--jobs 1`` and ``--jobs 2``.
+
+The figures vary between machines and runs (a shared VM here); compare the ratios measured in one run.
+Each timing is the best of several repetitions, interleaved so that slow phases of the machine hit
+all variants alike.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from flexbench.arm import load_arm
+from flexbench.controllers import Context, Controller
+from flexbench.harness import run_episode
+from flexbench.measurement import MeasurementSpec
+from flexbench.plant import Plant
+from flexbench.reference import ReferenceSpec, sample_reference
+from flexbench.scenario import ControllerSpec, load_suite
+
+
+class Zero(Controller):
+    """Zero torque: measures the harness alone."""
+
+    def reset(self, context: Context) -> None:
+        self._u = np.zeros(context.n_joints)
+
+    def step(self, t, y, ref):
+        return self._u
+
+
+def harness_overhead(n_steps: int = 5000, repeats: int = 7) -> dict:
+    arm = load_arm("single_link")
+    m = arm.model
+    d = mujoco.MjData(m)
+    plant = Plant(arm, MeasurementSpec(("theta", "phi"), 1e-4), m.opt.timestep)
+    times = np.arange(n_steps) * plant.dt
+    ref = sample_reference(ReferenceSpec(), times, arm.n)
+    noise = plant.draw_noise(np.random.default_rng(0), n_steps)
+    zero = Zero()
+    bare, loop = [], []
+    for _ in range(repeats):
+        mujoco.mj_resetData(m, d)
+        t0 = time.perf_counter()
+        for _ in range(n_steps):
+            mujoco.mj_step(m, d)
+        bare.append(time.perf_counter() - t0)
+        plant.reset(np.zeros(1))
+        zero.reset(None if False else _ctx(plant))
+        t0 = time.perf_counter()
+        plant.run(zero.step, times, ref, noise)
+        loop.append(time.perf_counter() - t0)
+    b, h = min(bare) / n_steps * 1e6, min(loop) / n_steps * 1e6
+    return {"bare_us": b, "harness_us": h, "ratio": h / b}
+
+
+def _ctx(plant: Plant):
+    class C:
+        n_joints = plant.n
+    return C()
+
+
+def controller_cost(repeats: int = 3) -> dict:
+    suite = load_suite("paper")
+    scen = next(s for s in suite.scenarios if s.name == "nominal")
+    out = {}
+    for spec in suite.controllers:
+        best = None
+        for _ in range(repeats):
+            ep = run_episode(scen, spec, seed=1)
+            m = ep.metrics
+            if best is None or m["compute_us_mean"] < best[0]:
+                best = (m["compute_us_mean"], m["compute_us_p99"])
+        out[spec.name] = best
+    return out
+
+
+def suite_timings(jobs_suite: str = "paper-sweep") -> dict:
+    res = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "flexbench.cli", "run", "paper", "--out", str(Path(tmp) / "p"),
+                        "--jobs", str(os.cpu_count() or 1)], check=True, capture_output=True)
+        res["paper_end_to_end_s"] = time.perf_counter() - t0
+        suite = load_suite(jobs_suite)
+        for jobs in (1, 2):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "flexbench.cli", "run", jobs_suite, "--out",
+                            str(Path(tmp) / f"j{jobs}"), "--jobs", str(jobs), "--no-recording"],
+                           check=True, capture_output=True)
+            res[f"episodes_per_s_jobs{jobs}"] = suite.n_episodes / (time.perf_counter() - t0)
+        res["speedup_jobs2"] = res["episodes_per_s_jobs2"] / res["episodes_per_s_jobs1"]
+    return res
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--suites", action="store_true", help="also time whole suites (about two minutes)")
+    args = ap.parse_args()
+    h = harness_overhead()
+    print(f"bare mj_step loop        {h['bare_us']:8.2f} us/step")
+    print(f"harness, zero controller {h['harness_us']:8.2f} us/step   ratio {h['ratio']:.2f} (goal <= 1.5)")
+    print("controller cost per control step (mean / p99, us):")
+    for name, (mean, p99) in controller_cost().items():
+        print(f"  {name:12s} {mean:8.1f} / {p99:8.1f}")
+    if args.suites:
+        s = suite_timings()
+        print(f"paper suite end to end   {s['paper_end_to_end_s']:8.1f} s (goal < 20 s)")
+        print(f"paper-sweep episodes/s   jobs 1: {s['episodes_per_s_jobs1']:.2f}, jobs 2: "
+              f"{s['episodes_per_s_jobs2']:.2f}, speed-up {s['speedup_jobs2']:.2f}x (goal >= 1.8x)")
+
+
+if __name__ == "__main__":
+    main()
