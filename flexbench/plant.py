@@ -167,12 +167,13 @@ class Plant:
         X = np.empty((N, m.nq + m.nv))
         nq, ctrl, applied = m.nq, d.ctrl, d.qfrc_applied
         th = arm.theta_dof
-        for k in range(N):
-            X[k, :nq] = d.qpos
-            X[k, nq:] = d.qvel
-            ctrl[:] = motor_torque[k]
-            applied[th] = link_torque[k]
-            mujoco.mj_step(m, d, self.n_sub)
+        with _MujocoWarnings():
+            for k in range(N):
+                X[k, :nq] = d.qpos
+                X[k, nq:] = d.qvel
+                ctrl[:] = motor_torque[k]
+                applied[th] = link_torque[k]
+                mujoco.mj_step(m, d, self.n_sub)
         applied[:] = 0.0
         return X[:, self._y_index] + noise
 
@@ -217,6 +218,7 @@ class Plant:
         ctrl[:] = self._hold
         status, message, k_end = "ok", "", N
         k0 = 0
+        caught = _MujocoWarnings().__enter__()
         try:
             while k0 < N:
                 k1 = min(k0 + _BLOCK, N)
@@ -258,6 +260,10 @@ class Plant:
             else:
                 text = exc.args[0] if isinstance(exc, _BadOutput) else f"{type(exc).__name__}: {exc}"
                 status, message, k_end = "error", f"controller failed at t = {times[k]:.4f} s: {text}", k
+        finally:
+            caught.__exit__()
+        if status == "diverged" and caught.messages:
+            message += f" (MuJoCo: {' '.join(caught.messages[0].split())})"
         X = X[:k_end]
         U = U[:k_end]
         applied = self._applied(U)
@@ -312,4 +318,21 @@ class Plant:
 
 class _BadOutput(Exception):
     pass
+
+
+class _MujocoWarnings:
+    """Collects MuJoCo's warnings during a run instead of letting MuJoCo append them to
+    ``MUJOCO_LOG.TXT`` in the working directory; the plant reports them in its status message."""
+
+    def __init__(self) -> None:
+        self.messages: list[str] = []
+        self._previous = None
+
+    def __enter__(self) -> "_MujocoWarnings":
+        self._previous = mujoco.get_mju_user_warning()
+        mujoco.set_mju_user_warning(self.messages.append)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        mujoco.set_mju_user_warning(self._previous)
 
