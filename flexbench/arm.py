@@ -22,12 +22,12 @@ import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
+from ._data import data_dir
 from .errors import ModelError
 
 __all__ = [
@@ -201,7 +201,7 @@ class ArmOverrides:
 def builtin_models() -> dict[str, str]:
     """Names of the shipped models with a one-line description each (plus the ``chain:N`` builder)."""
     out = {}
-    for entry in sorted(resources.files("flexbench.models").iterdir(), key=lambda p: p.name):
+    for entry in sorted(data_dir("models").iterdir(), key=lambda p: p.name):
         if entry.name.endswith(".xml"):
             out[entry.name[:-4]] = _first_comment_line(entry.read_text())
     out["chain:N"] = "planar chain of N elastic joints from the MjSpec builder (flexbench.arm.build_chain)"
@@ -217,7 +217,7 @@ def model_path(name_or_path: str | Path) -> Path:
     """Path of a shipped model by name (``single_link``, ``two_link``) or of a user's MJCF file."""
     s = str(name_or_path)
     if not s.endswith(".xml") and "/" not in s:
-        entry = resources.files("flexbench.models") / f"{s}.xml"
+        entry = data_dir("models") / f"{s}.xml"
         if entry.is_file():
             return Path(str(entry))
         allowed = ", ".join(builtin_models())
@@ -445,8 +445,24 @@ class ArmModel:
     tip_sites: np.ndarray
     source: str = ""
     params: dict = field(default_factory=dict)
-    #: MJCF of the compiled spec (overrides applied), to build related models such as batches.
-    xml: str = ""
+    #: The overrides the model was loaded with (to rebuild its spec after a pickle).
+    overrides: ArmOverrides | None = None
+    #: A copy of the MjSpec it was compiled from (not picklable: dropped by pickling, then rebuilt).
+    spec: object = field(default=None, repr=False, compare=False)
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["spec"] = None
+        return state
+
+    def spec_copy(self) -> mujoco.MjSpec:
+        """A fresh copy of the model's MjSpec (overrides applied)."""
+        if self.spec is None:
+            spec = load_spec(self.source)
+            if self.overrides is not None:
+                apply_overrides(spec, self.overrides, where=self.source)
+            self.spec = spec
+        return self.spec.copy()
 
     @property
     def stiffness(self) -> np.ndarray:
@@ -491,7 +507,7 @@ def compile_arm(spec: mujoco.MjSpec, source: str = "model") -> ArmModel:
     )
     _check_springs(arm)
     arm.params = _read_params(arm)
-    arm.xml = spec.to_xml()
+    arm.spec = spec.copy()
     return arm
 
 
@@ -502,13 +518,13 @@ def batch_model(arm: ArmModel, k: int) -> mujoco.MjModel:
     ``k`` calls from Python. The copies' DOFs follow each other in the order of ``arm``'s.
     """
     parent = mujoco.MjSpec()
-    first = mujoco.MjSpec.from_string(arm.xml)
+    first = arm.spec_copy()
     parent.option.timestep = first.option.timestep
     parent.option.integrator = first.option.integrator
     parent.option.gravity = first.option.gravity
     parent.compiler.degree = False
     for c in range(k):
-        child = first if c == 0 else mujoco.MjSpec.from_string(arm.xml)
+        child = first if c == 0 else arm.spec_copy()
         frame = parent.worldbody.add_frame()
         for body in list(child.worldbody.bodies):
             frame.attach_body(body, f"c{c}_", "")
@@ -574,6 +590,7 @@ def load_arm(model: str | Path, overrides: ArmOverrides | None = None) -> ArmMod
     if overrides is not None:
         apply_overrides(spec, overrides, where=source)
     arm = compile_arm(spec, source=source)
+    arm.overrides = overrides
     # Divergence is detected and recorded by the plant: never let MuJoCo silently reset the state.
     arm.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
     return arm

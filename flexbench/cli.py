@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -39,6 +41,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--max-episodes", type=int, default=5000, help="refuse larger suites without --yes")
     r.add_argument("--yes", action="store_true", help="run a suite larger than --max-episodes")
     r.add_argument("--no-recording", action="store_true", help="skip the Rerun recording")
+    r.add_argument("--decimate", type=int, default=1,
+                   help="keep every k-th sample of the time series in the recording (default 1: all)")
     v = sub.add_parser("view", help="open a run directory or .rrd file in the Rerun viewer")
     v.add_argument("path", help="run directory or .rrd file")
     v.add_argument("--scenario", help="only this scenario (writes DIR/<suite>.<scenario>.rrd and opens it)")
@@ -117,16 +121,19 @@ def _print_table(rows) -> None:
     from .report import aggregate
 
     aggs = aggregate(rows)
-    head = f"{'scenario':14s} {'controller':14s} {'finished':>8s} {'rms_error':>10s} {'max_error':>10s} " \
+    ws = max([8] + [len(a["scenario"]) for a in aggs])
+    wc = max([10] + [len(a["controller"]) for a in aggs])
+    head = f"{'scenario':{ws}s} {'controller':{wc}s} {'finished':>8s} {'rms_error':>10s} {'max_error':>10s} " \
            f"{'max_after':>10s} {'resid_osc':>10s} {'peak_tau':>9s} {'us/step':>8s}"
     print(head)
     print("-" * len(head))
     for a in aggs:
         f = lambda k: a[f"{k}_mean"]  # noqa: E731
         num = lambda x, w=10: f"{x:>{w}.3g}" if x == x else f"{'—':>{w}s}"  # noqa: E731
-        print(f"{a['scenario'][:14]:14s} {a['controller'][:14]:14s} {a['n_ok']:>4d}/{a['n']:<3d} "
+        print(f"{a['scenario']:{ws}s} {a['controller']:{wc}s} {a['n_ok']:>4d}/{a['n']:<3d} "
               f"{num(f('rms_error'))} {num(f('max_error'))} {num(f('max_error_after_motion'))} "
               f"{num(f('residual_oscillation'))} {num(f('peak_torque'), 9)} {num(f('compute_us_mean'), 8)}")
+    print("(means over the finished episodes; rad, N m, µs per control step)")
 
 
 def _cmd_run(args) -> int:
@@ -140,14 +147,21 @@ def _cmd_run(args) -> int:
             raise _Usage("--controllers: give at least one controller name")
     if args.jobs < 1:
         raise _Usage(f"--jobs {args.jobs}: must be >= 1")
+    from .executors import EXECUTORS
+
+    if args.executor not in EXECUTORS:
+        raise _Usage(f"--executor {args.executor!r}: allowed: {', '.join(EXECUTORS)}")
     suite = load_suite(args.suite, seed=args.seed, controllers=controllers)
     validate_episode_count(suite, args.max_episodes, args.yes)
     out = Path(args.resume or args.out or Path("results") / suite.name)
     print(f"suite {suite.name}: {len(suite.scenarios)} scenario(s) x {len(suite.controllers)} controller(s) x "
           f"{suite.seeds} seed(s) = {suite.n_episodes} episodes -> {out}", flush=True)
     t0 = time.perf_counter()
+    if args.decimate < 1:
+        raise _Usage(f"--decimate {args.decimate}: must be >= 1")
     res = run_suite(suite, out, jobs=args.jobs, executor=args.executor, address=args.address,
-                    resume=args.resume is not None, progress=_Progress(), record=not args.no_recording)
+                    resume=args.resume is not None, progress=_Progress(), record=not args.no_recording,
+                    decimate=args.decimate)
     if res.interrupted:
         print(f"interrupted: {len(res.rows)} of {suite.n_episodes} episodes are in {out}; finish with "
               f"`flexbench run {args.suite} --resume {out}`", file=sys.stderr)
@@ -167,8 +181,10 @@ def _cmd_view(args) -> int:
 
     path = Path(args.path)
     if args.scenario:
-        from .recording import write_scenario_recording
+        from .runner import write_scenario_recording
 
+        if not path.is_dir():
+            raise _Usage(f"--scenario needs a run directory, not {path}")
         path = write_scenario_recording(path, args.scenario)
     print(open_viewer(path))
     return 0
@@ -232,9 +248,17 @@ _COMMANDS = {"list": _cmd_list, "run": _cmd_run, "view": _cmd_view, "identify": 
              "report": _cmd_report, "compare": _cmd_compare}
 
 
+def _terminate(signum, frame) -> None:
+    # A polite kill (SIGTERM) stops a run like Ctrl-C: finished episodes are kept and snapshotted.
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``flexbench`` command; returns the exit code."""
     args = _parser().parse_args(argv)
+    previous = None
+    if args.command == "run" and threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return _COMMANDS[args.command](args)
     except FlexbenchError as exc:
@@ -245,6 +269,9 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except BrokenPipeError:
         return 0
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

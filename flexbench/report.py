@@ -194,6 +194,63 @@ def paper_claims(rows: Sequence[dict], episodes: Sequence, meta: dict) -> list[C
     return claims
 
 
+def _base(scenario: str) -> str:
+    return scenario.split("[", 1)[0]
+
+
+def _axis_columns(rows: Sequence[dict]) -> list[str]:
+    cols: list[str] = []
+    for r in rows:
+        for k in r:
+            if k.startswith("axis_") and k not in cols:
+                cols.append(k)
+    return cols
+
+
+def _better(a: dict, b: dict) -> bool:
+    """Whether episode ``b`` beats ``a``: finished where ``a`` did not, or a lower RMS error."""
+    if b["status"] != "ok":
+        return False
+    return a["status"] != "ok" or b["rms_error"] < a["rms_error"]
+
+
+def paper_sweep_table(rows: Sequence[dict], meta: dict) -> str:
+    """The three claims per true eps of a ``paper-sweep`` run (fractions of seeds, criteria of
+    :data:`CRITERIA`): claims 1 and 2 at assumed = true eps, claim 3 at assumed/true = 0.75."""
+    eps_values = sorted({r["axis_plant_eps"] for r in rows if "axis_plant_eps" in r})
+    d = 1.0
+    for sd in meta.get("scenarios", []):
+        d = float(np.max(np.abs(sd["reference"]["d"])))
+        break
+    ctrls = list(dict.fromkeys(r["controller"] for r in rows))
+
+    def pick(eps, ratio, ctrl):
+        return sorted((r for r in rows if r.get("axis_plant_eps") == eps and r.get("axis_eps_ratio") == ratio
+                       and r["controller"] == ctrl), key=lambda r: r["seed_index"])
+
+    def frac(flags):
+        return f"{sum(flags)}/{len(flags)}" if flags else "—"
+
+    pairs = [("stochastic", "composite")] + [(s, c) for s, c in (("stochastic", "composite-2enc"),
+                                                                  ("stochastic-q100", "composite"))
+                                             if s in ctrls and c in ctrls]
+    head = ["true eps", "1: slow fails", "2: composite and stochastic track"] + \
+           [f"3: {s} beats {c}" for s, c in pairs]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for eps in eps_values:
+        slow = pick(eps, 1.0, "slow")
+        c1 = [r["status"] != "ok" or r["max_error"] >= CRITERIA["fails_to_follow"] * d for r in slow]
+        comp, sto = pick(eps, 1.0, "composite"), pick(eps, 1.0, "stochastic")
+        track = lambda r: r["status"] == "ok" and r["max_error"] < CRITERIA["tracks"] * d  # noqa: E731
+        c2 = [track(a) and track(b) for a, b in zip(comp, sto)]
+        cells = [f"{eps:g}", frac(c1), frac(c2)]
+        for s_name, c_name in pairs:
+            sv, cv = pick(eps, 0.75, s_name), pick(eps, 0.75, c_name)
+            cells.append(frac([_better(a, b) for a, b in zip(cv, sv)]))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 # -- figures -----------------------------------------------------------------------------------------
 
 
@@ -235,10 +292,109 @@ def tracking_figure(episodes: Sequence, path: Path, title: str) -> Path:
         ax_e.set_xlabel("t (s)")
         ax.grid(alpha=0.3)
         ax_e.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="lower right")
+        if len(ep.t):
+            ax.legend(fontsize=8, loc="lower right")
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     return _save(fig, path)
+
+
+_CURVE_METRICS = ("rms_error", "max_error", "max_error_after_motion", "residual_oscillation", "peak_torque",
+                  "rms_deflection")
+
+
+def robustness_figures(rows: Sequence[dict], fig_dir: Path) -> list[Path]:
+    """Each metric against each swept axis, one line per controller with its 95 % band, and heat maps
+    of the RMS error for two-axis sweeps. Points where episodes diverged or failed are marked."""
+    plt = _plt()
+    paths = []
+    cols = _axis_columns(rows)
+    groups: dict[str, list[dict]] = defaultdict(list)
+    for r in rows:
+        groups[_base(r["scenario"])].append(r)
+    for base, rs in groups.items():
+        axes = [c for c in cols if len({r.get(c) for r in rs if c in r}) > 1]
+        if not axes:
+            continue
+        ctrls = list(dict.fromkeys(r["controller"] for r in rs))
+        aggs = aggregate(rs)
+        by_scen = {r["scenario"]: r for r in rs}
+        for axis in axes:
+            others = [a for a in axes if a != axis]
+            # With a second axis, one panel row per value of it; else one row.
+            other_vals = sorted({by_scen[a["scenario"]].get(others[0]) for a in aggs}) if others else [None]
+            fig, grid = plt.subplots(len(other_vals), len(_CURVE_METRICS) + 1,
+                                     figsize=(3.1 * (len(_CURVE_METRICS) + 1), 2.7 * len(other_vals)), squeeze=False)
+            for i, ov in enumerate(other_vals):
+                for j, m in enumerate(list(_CURVE_METRICS) + ["frac_failed"]):
+                    ax = grid[i, j]
+                    for c in ctrls:
+                        pts = sorted((by_scen[a["scenario"]][axis], a) for a in aggs if a["controller"] == c
+                                     and (ov is None or by_scen[a["scenario"]].get(others[0]) == ov))
+                        if not pts:
+                            continue
+                        x = np.array([p[0] for p in pts], dtype=float)
+                        if m == "frac_failed":
+                            y = np.array([p[1]["frac_diverged"] + p[1]["frac_error"] for p in pts])
+                            ax.plot(x, y, "o-", ms=3, label=c)
+                            continue
+                        y = np.array([p[1][f"{m}_mean"] for p in pts])
+                        ci = np.nan_to_num(np.array([p[1][f"{m}_ci95"] for p in pts]))
+                        line, = ax.plot(x, y, "o-", ms=3, label=c)
+                        ax.fill_between(x, y - ci, y + ci, color=line.get_color(), alpha=0.2, lw=0)
+                        bad = np.array([p[1]["frac_diverged"] + p[1]["frac_error"] > 0 for p in pts])
+                        if bad.any():
+                            ax.plot(x[bad], np.where(np.isfinite(y[bad]), y[bad], np.nanmax(y) if np.isfinite(y).any()
+                                                     else 1.0), "x", color=line.get_color(), ms=8)
+                    if m != "frac_failed" and all(v > 0 for ln in ax.get_lines() for v in ln.get_ydata()
+                                                  if np.isfinite(v)) and ax.get_lines():
+                        ax.set_yscale("log")
+                    xs = sorted({by_scen[a["scenario"]][axis] for a in aggs})
+                    if len(xs) > 2 and min(xs) > 0 and max(xs) / min(xs) > 20:
+                        ax.set_xscale("log")
+                    ax.set_xticks(xs, [f"{v:g}" for v in xs], rotation=45)
+                    ax.minorticks_off()
+                    ax.set_title(m + ("" if ov is None else f"\n{others[0][5:]} = {ov:g}"), fontsize=8)
+                    ax.set_xlabel(axis[5:], fontsize=8)
+                    ax.tick_params(labelsize=7)
+                    ax.grid(alpha=0.3, which="both")
+            grid[0, 0].legend(fontsize=7)
+            fig.suptitle(f"{base}: metrics against {axis[5:]} (mean over finished episodes, 95 % band; "
+                         "x = some episodes failed)", fontsize=10)
+            fig.tight_layout()
+            paths.append(_save(fig, fig_dir / f"robustness_{base}_{axis[5:]}.png"))
+        if len(axes) == 2:
+            ax1, ax2 = axes
+            v1 = sorted({by_scen[a["scenario"]][ax1] for a in aggs})
+            v2 = sorted({by_scen[a["scenario"]][ax2] for a in aggs})
+            fig, grid = plt.subplots(1, len(ctrls), figsize=(3.0 * len(ctrls) + 1.0, 3.2), squeeze=False)
+            Zs = {}
+            for c in ctrls:
+                Z = np.full((len(v2), len(v1)), np.nan)
+                for a in aggs:
+                    if a["controller"] == c:
+                        sc = by_scen[a["scenario"]]
+                        Z[v2.index(sc[ax2]), v1.index(sc[ax1])] = a["rms_error_mean"]
+                Zs[c] = np.log10(Z)
+            finite = np.concatenate([z[np.isfinite(z)] for z in Zs.values()] or [np.zeros(1)])
+            lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+            im = None
+            for j, c in enumerate(ctrls):
+                ax = grid[0, j]
+                im = ax.imshow(Zs[c], origin="lower", aspect="auto", cmap="viridis", vmin=lo, vmax=hi)
+                for (iy, ix), val in np.ndenumerate(Zs[c]):
+                    ax.text(ix, iy, f"{10**val:.1e}" if np.isfinite(val) else "failed", ha="center", va="center",
+                            fontsize=6, color="w" if not np.isfinite(val) or val < (lo + hi) / 2 else "k")
+                ax.set_xticks(range(len(v1)), [f"{v:g}" for v in v1], fontsize=7)
+                ax.set_yticks(range(len(v2)), [f"{v:g}" for v in v2], fontsize=7)
+                ax.set_xlabel(ax1[5:], fontsize=8)
+                if j == 0:
+                    ax.set_ylabel(ax2[5:], fontsize=8)
+                ax.set_title(c, fontsize=9)
+            fig.colorbar(im, ax=grid[0, :].tolist(), label="log10 RMS error (rad)")
+            fig.suptitle(f"{base}: RMS tracking error over {ax1[5:]} x {ax2[5:]} (one colour scale)", fontsize=10)
+            paths.append(_save(fig, fig_dir / f"heatmap_{base}.png"))
+    return paths
 
 
 def identification_figures(result, out: Path, prefix: str = "") -> list[Path]:
@@ -246,8 +402,8 @@ def identification_figures(result, out: Path, prefix: str = "") -> list[Path]:
     plt = _plt()
     paths = []
     n = len(result.spectra)
-    fig2, ax2 = plt.subplots(1, n, figsize=(5.5 * n, 4), squeeze=False)
-    fig3, ax3 = plt.subplots(1, n, figsize=(5.5 * n, 4), squeeze=False)
+    fig2, ax2 = plt.subplots(1, n, figsize=(max(7.5, 5.5 * n), 4.2), squeeze=False)
+    fig3, ax3 = plt.subplots(1, n, figsize=(max(7.5, 5.5 * n), 4.2), squeeze=False)
     for i, sp in enumerate(result.spectra):
         sel = (sp.f > 0) & (sp.f < 4 * sp.peak_hz)
         a = ax2[0, i]
@@ -328,6 +484,16 @@ def write_report(out: Path, *, suite=None, rows: Sequence[dict] | None = None, e
         figs += _paper_figures(out, episodes)
         if analysis.get("note"):
             lines += [analysis["note"], ""]
+    if meta.get("report") == "paper-sweep":
+        lines += ["## The paper's claims across eps and seeds", "",
+                  "Fraction of seeds for which each claim holds (criteria as for the `paper` suite, "
+                  "docs/results.md): claims 1 and 2 with the right eps assumed, claim 3 with eps "
+                  "under-estimated by the Fig. 6 ratio (assumed/true = 0.75).", "",
+                  paper_sweep_table(rows, meta), ""]
+    curves = robustness_figures(rows, out / "figures")
+    if curves:
+        lines += ["## Robustness curves", ""] + [f"![{p.stem}](figures/{p.name})" for p in curves] + [""]
+    many = len(scenarios) > 12
     for s in scenarios:
         lines += [f"## Scenario `{s}`", "", _table(aggs, s), ""]
         failed = [r for r in rows if r["scenario"] == s and r["status"] != "ok"]
@@ -343,7 +509,7 @@ def write_report(out: Path, *, suite=None, rows: Sequence[dict] | None = None, e
                 lines.append(f"| {ctrl} | {', '.join(modes)} |")
             lines.append("")
         eps_ = [e for e in episodes if e.scenario == s]
-        if eps_:
+        if eps_ and not many:
             figs.append(tracking_figure(eps_, out / "figures" / f"tracking_{s}.png",
                                         f"{title}: scenario {s} (desired and real path, error)"))
             lines += [f"![tracking {s}](figures/tracking_{s}.png)", ""]

@@ -62,6 +62,7 @@ def atomic_write(path: Path, data: bytes) -> None:
     except OSError as exc:
         raise OutputError(f"{path.parent}: cannot write results ({exc.strerror})") from None
     try:
+        os.chmod(tmp, 0o666 & ~_umask())       # mkstemp makes 0600; results are ordinary files
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -73,6 +74,12 @@ def atomic_write(path: Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -187,10 +194,12 @@ class Journal:
         k = self.key(row)
         if k in self.rows:
             return
+        # In memory first: an interrupt after the write must not leave a row on disk that the last
+        # snapshot lacks (a row only in memory is harmless: --resume reads the journal).
+        self.rows[k] = row
         self._f.write(json.dumps(row, default=_json_default) + "\n")
         self._f.flush()
         os.fsync(self._f.fileno())
-        self.rows[k] = row
 
     def close(self) -> None:
         self._f.close()

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import OutputError, ScenarioError
-from .executors import WorkerCrash, make_executor
+from .executors import EXECUTORS, WorkerCrash, make_executor
 from .harness import Episode, run_episode, runtime_for
 from .metrics import METRICS
 from .results import Journal, format_value, provenance, save_series, write_snapshots
@@ -117,6 +117,8 @@ def _crash_row(task: Task, message: str) -> dict:
                            "seed": task.seed, "seed_index": task.seed_index, "status": "error"}
     row.update({k: float("nan") for k in METRICS})
     row.update(t_end=0.0, message=message)
+    row.update(scenario_columns(scenario, _override_keys(task.suite)))
+    row.update({f"axis_{k.replace('.', '_')}": v for k, v in scenario.axes})
     row.update(provenance())
     row["scenario_hash"] = scenario.hash()
     return row
@@ -154,7 +156,7 @@ def tasks_of(suite: Suite) -> list[Task]:
 
 def run_suite(suite: Suite, out: Path, *, jobs: int = 1, executor: str = "process", address: str | None = None,
               resume: bool = False, progress: Callable[[int, int, int], None] | None = None,
-              snapshot_every: float = 2.0, record: bool = True, report: bool = True) -> SuiteRun:
+              snapshot_every: float = 2.0, record: bool = True, report: bool = True, decimate: int = 1) -> SuiteRun:
     """Run every missing episode of ``suite`` and write the results, recording and report to ``out``.
 
     Parameters
@@ -166,10 +168,16 @@ def run_suite(suite: Suite, out: Path, *, jobs: int = 1, executor: str = "proces
     resume : bool
         Keep the finished episodes of an earlier run in ``out`` (same suite hash) and run the rest.
     progress : callable ``(done, total, failures)``, optional
+    decimate : int
+        Keep every k-th sample of the time series in the Rerun recording (metrics use all samples).
     """
+    if executor not in EXECUTORS:
+        raise ScenarioError(f"--executor {executor!r}: allowed: {', '.join(EXECUTORS)}")
     out = check_output_dir(out)
     all_tasks = tasks_of(suite)
     journal = Journal(out / "episodes.jsonl", suite.name, suite_hash(suite), resume)
+    if not resume:
+        _clear_outputs(out)
     todo = [t for t in all_tasks if t.key not in journal]
     meta = {"suite": suite.name, "description": suite.description, "source": suite.source,
             "suite_hash": suite_hash(suite), "seed": suite.seed, "seeds": suite.seeds, "report": suite.report,
@@ -219,8 +227,16 @@ def run_suite(suite: Suite, out: Path, *, jobs: int = 1, executor: str = "proces
     if interrupted:
         return SuiteRun(out, rows, len(todo), interrupted=True)
     if record or report:
-        _finish(suite, out, rows, record=record, report=report)
+        _finish(suite, out, rows, record=record, report=report, decimate=decimate)
     return SuiteRun(out, rows, len(todo))
+
+
+def _clear_outputs(out: Path) -> None:
+    """Remove the files an earlier run left in ``out`` (a new run starts from a clean directory)."""
+    for pattern in ("series/*.npz", "identification/*.json", "figures/*.png", "analysis.json", "report.md",
+                    "*.rrd"):
+        for p in out.glob(pattern):
+            p.unlink(missing_ok=True)
 
 
 def _save_identification(out: Path, scenario: str, shaping: dict) -> None:
@@ -233,21 +249,53 @@ def _save_identification(out: Path, scenario: str, shaping: dict) -> None:
         atomic_write_text(p, json.dumps(shaping, indent=1) + "\n")
 
 
-def _finish(suite: Suite, out: Path, rows: list[dict], *, record: bool, report: bool) -> None:
+def _finish(suite: Suite, out: Path, rows: list[dict], *, record: bool, report: bool, decimate: int = 1) -> None:
     from .results import iter_series, load_series
 
-    episodes = [load_series(p) for p in iter_series(out)]
-    names = {s.name for s in suite.scenarios}
-    episodes = [e for e in episodes if e.scenario in names]
+    wanted = {(s.name, c.name) for s in suite.scenarios for c in suite.controllers}
+    episodes = [e for e in (load_series(p) for p in iter_series(out)) if (e.scenario, e.controller) in wanted]
     if record:
         from .recording import write_recording
 
         arms = {s.name: runtime_for(s).plant_arm for s in suite.scenarios}
-        write_recording(out / f"{suite.name}.rrd", suite.name, episodes, arms)
+        write_recording(out / f"{suite.name}.rrd", suite.name, episodes, arms, decimate=decimate)
     if report:
         from .report import write_report
 
+        if suite.report == "paper":
+            paper_analysis(suite, out)
         write_report(out, suite=suite, rows=rows, episodes=episodes)
+
+
+#: Controllers whose closed loop :func:`flexbench.analysis.closed_loop_eigenvalues` can linearise.
+_LINEARISABLE = ("rigid", "slow", "composite", "stochastic")
+
+
+def paper_analysis(suite: Suite, out: Path) -> dict:
+    """Closed-loop eigenvalues at rest of every estimator-based controller in every scenario, and the
+    identification figures (Figs. 2 and 3) of the first scenario; written to ``analysis.json`` and
+    ``figures/`` (they re-run physics, so ``flexbench report`` only reads them)."""
+    from .analysis import closed_loop_eigenvalues, dominant_modes
+    from .report import identification_figures
+    from .results import atomic_write_text
+
+    eig: dict[str, dict[str, list[str]]] = {}
+    for s in suite.scenarios:
+        eig[s.name] = {}
+        for c in suite.controllers:
+            if c.target in _LINEARISABLE:
+                try:
+                    eig[s.name][c.name] = dominant_modes(closed_loop_eigenvalues(s, c, settle=1.0), 3)
+                except Exception as exc:  # noqa: BLE001  (an analysis that fails is reported, not fatal)
+                    eig[s.name][c.name] = [f"not available: {exc}"]
+    analysis = {"eigenvalues": eig}
+    if any(c.target == "stochastic" for c in suite.controllers):
+        first = suite.scenarios[0]
+        (out / "figures").mkdir(exist_ok=True)
+        identification_figures(runtime_for(first).identification(), out / "figures")
+        analysis["identification_scenario"] = first.name
+    atomic_write_text(out / "analysis.json", json.dumps(analysis, indent=1) + "\n")
+    return analysis
 
 
 def validate_episode_count(suite: Suite, max_episodes: int, yes: bool) -> None:
@@ -255,3 +303,21 @@ def validate_episode_count(suite: Suite, max_episodes: int, yes: bool) -> None:
     if suite.n_episodes > max_episodes and not yes:
         raise ScenarioError(f"suite {suite.name!r} has {suite.n_episodes} episodes, more than --max-episodes "
                             f"{max_episodes}; pass --yes to run it")
+
+
+def write_scenario_recording(run_dir: Path, scenario: str, decimate: int = 1) -> Path:
+    """A recording of one scenario of a finished run, ``DIR/<suite>.<scenario>.rrd``, from its files."""
+    from .recording import entity_part, write_recording
+    from .results import iter_series, load_series, read_rows
+    from .scenario import scenario_from_dict
+
+    run_dir = Path(run_dir)
+    meta, _ = read_rows(run_dir)
+    known = {d["name"]: d for d in meta.get("scenarios", [])}
+    if scenario not in known:
+        raise ScenarioError(f"--scenario {scenario!r}: not in this run; scenarios: {', '.join(known)}")
+    episodes = [e for e in (load_series(p) for p in iter_series(run_dir)) if e.scenario == scenario]
+    arm = runtime_for(scenario_from_dict(known[scenario])).plant_arm
+    path = run_dir / f"{meta.get('suite', 'run')}.{entity_part(scenario)}.rrd"
+    return write_recording(path, f"{meta.get('suite', 'run')}/{scenario}", episodes, {scenario: arm},
+                           decimate=decimate)

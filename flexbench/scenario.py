@@ -28,6 +28,11 @@ A suite file::
     [[scenario]]                        # one table per scenario; keys as in [defaults]
     name = "nominal"
 
+    [sweep]                             # optional: a sweep matrix over scenario parameters; every
+    "plant.eps" = [0.01, 0.02]          # scenario is run at every point of the cartesian product
+    eps_ratio = [1.0, 0.75]             # (derived axes: DERIVED_AXES); a [scenario.sweep] table adds
+                                        # axes to one scenario only
+
 Paths in a suite file (models, identification files) are relative to the file.
 """
 
@@ -39,12 +44,12 @@ import json
 import math
 import tomllib
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ._data import data_dir
 from .arm import OVERRIDE_KEYS, ArmOverrides, load_arm
 from .config import from_mapping
 from .errors import FlexbenchError, ScenarioError
@@ -52,7 +57,7 @@ from .identify import IdentificationSpec
 from .measurement import MeasurementSpec
 from .reference import ReferenceSpec
 
-__all__ = ["Scenario", "ControllerSpec", "Suite", "load_suite", "builtin_suites", "episode_seeds",
+__all__ = ["Scenario", "ControllerSpec", "Suite", "load_suite", "builtin_suites", "episode_seeds", "scenario_from_dict",
            "SCENARIO_KEYS", "SUITE_KEYS"]
 
 SCENARIO_KEYS = ("name", "model", "duration", "control_period", "timestep", "delay", "theta_bound",
@@ -201,6 +206,22 @@ class Suite:
         return len(self.scenarios) * len(self.controllers) * self.seeds
 
 
+def scenario_from_dict(d: dict) -> Scenario:
+    """A :class:`Scenario` back from :meth:`Scenario.to_dict` (as stored in results.json)."""
+    tup = lambda v: tuple(v) if isinstance(v, list) else v  # noqa: E731
+    return Scenario(
+        name=d["name"], model=d["model"],
+        plant=ArmOverrides(**{k: tup(v) for k, v in d["plant"].items()}),
+        nominal=ArmOverrides(**{k: tup(v) for k, v in d["nominal"].items()}),
+        reference=ReferenceSpec(**{k: tup(v) for k, v in d["reference"].items()}),
+        measurement=MeasurementSpec(**{k: tup(v) for k, v in d["measurement"].items()}),
+        duration=d["duration"], control_period=d["control_period"], timestep=d["timestep"],
+        delay=d["delay"], theta_bound=d["theta_bound"],
+        identification=IdentificationSpec(**d["identification"]),
+        axes=tuple(tuple(a) for a in d.get("axes", ())),
+    )
+
+
 def episode_seeds(suite_seed: int, n: int) -> list[int]:
     """Episode seeds for Monte Carlo repetition j = 0..n-1, derived with numpy's SeedSequence.
 
@@ -216,7 +237,7 @@ def episode_seeds(suite_seed: int, n: int) -> list[int]:
 def builtin_suites() -> dict[str, str]:
     """Built-in suite names and their descriptions."""
     out = {}
-    for entry in sorted(resources.files("flexbench.benchmarks").iterdir(), key=lambda p: p.name):
+    for entry in sorted(data_dir("benchmarks").iterdir(), key=lambda p: p.stem):
         if entry.name.endswith(".toml"):
             try:
                 data = tomllib.loads(entry.read_text())
@@ -233,7 +254,7 @@ def suite_path(name_or_path: str) -> Path:
         if not p.is_file():
             raise ScenarioError(f"{p}: suite file not found")
         return p
-    entry = resources.files("flexbench.benchmarks") / f"{name_or_path}.toml"
+    entry = data_dir("benchmarks") / f"{name_or_path}.toml"
     if entry.is_file():
         return Path(str(entry))
     raise ScenarioError(f"unknown suite {name_or_path!r}; built-in suites: {', '.join(builtin_suites())}, "
@@ -249,10 +270,10 @@ def _check_keys(table: Any, allowed: tuple[str, ...], where: str) -> dict:
     return table
 
 
-def _sub(table: dict, key: str, where: str) -> dict:
+def _sub(table: dict, key: str, where: str = "") -> dict:
     v = table.get(key, {})
     if not isinstance(v, dict):
-        raise ScenarioError(f"{where}.{key}: expected a table, got {type(v).__name__}")
+        raise ScenarioError(f"{where + ': ' if where else ''}{key}: expected a table, got {type(v).__name__}")
     return v
 
 
@@ -273,8 +294,7 @@ def _build_scenario(raw: dict, where: str, base: Path) -> Scenario:
         if "model" in raw:
             if not isinstance(raw["model"], str):
                 raise ScenarioError(f"model = {raw['model']!r}: must be a model name or path")
-            m = raw["model"]
-            kw["model"] = _resolve_path(m, base) if m.endswith(".xml") else m
+            kw["model"] = raw["model"]   # an .xml path is already resolved against the suite file
         for key, typ in (("duration", float), ("control_period", float), ("timestep", float),
                          ("theta_bound", float), ("delay", int)):
             if key in raw:
@@ -283,14 +303,14 @@ def _build_scenario(raw: dict, where: str, base: Path) -> Scenario:
                     raise ScenarioError(f"{key} = {v!r}: must be {'an integer' if typ is int else 'a number'}")
                 kw[key] = typ(v)
         for key in ("plant", "nominal"):
-            table = _sub(raw, key, where)
+            table = _sub(raw, key)
             unknown = [k for k in table if k not in OVERRIDE_KEYS]
             if unknown:
                 raise ScenarioError(f"{key}: unknown key {unknown[0]!r}; allowed: {', '.join(OVERRIDE_KEYS)}")
             kw[key] = ArmOverrides.from_mapping(table, where=key)
-        kw["reference"] = from_mapping(ReferenceSpec, _sub(raw, "reference", where), "reference")
-        kw["measurement"] = from_mapping(MeasurementSpec, _sub(raw, "measurement", where), "measurement")
-        ident = dict(_sub(raw, "identification", where))
+        kw["reference"] = from_mapping(ReferenceSpec, _sub(raw, "reference"), "reference")
+        kw["measurement"] = from_mapping(MeasurementSpec, _sub(raw, "measurement"), "measurement")
+        ident = dict(_sub(raw, "identification"))
         kw["identification"] = from_mapping(IdentificationSpec, ident, "identification")
         return Scenario(**kw)
     except FlexbenchError as exc:
@@ -381,7 +401,8 @@ def _apply_point(raw: dict, point, where: str) -> dict:
             out.setdefault(table, {})
             out[table][sub] = v
         elif key == "eps_ratio":
-            true = out["plant"].get("eps", _model_value({"model": out.get("model", "single_link")}, "eps", where))
+            true = (out["plant"]["eps"] if "eps" in out["plant"]
+                    else _model_value({"model": out.get("model", "single_link")}, "eps", where))
             out["nominal"]["eps"] = _scale(true, v, key, where)
         elif key in ("mass_ratio", "length_ratio"):
             p = "link_mass" if key == "mass_ratio" else "link_length"
@@ -439,11 +460,17 @@ def load_suite(name_or_path: str, *, seed: int | None = None, controllers: list[
     raws = data.get("scenario", [])
     if not isinstance(raws, list) or not raws:
         raise ScenarioError(f"{where}: needs at least one [[scenario]] table")
-    axes = _sweep_axes(data.get("sweep", {}), where)
+    suite_axes = _sweep_axes(data.get("sweep", {}), where)
     scenarios = []
     for i, raw in enumerate(raws):
         sw = f"{where}: scenario {raw.get('name', i + 1)!r}" if isinstance(raw, dict) else f"{where}: scenario {i + 1}"
-        merged = _merge(defaults, _check_keys(raw, SCENARIO_KEYS, sw))
+        raw = dict(_check_keys(raw, SCENARIO_KEYS + ("sweep",), sw))
+        # A scenario's own [scenario.sweep] axes come on top of the suite's [sweep].
+        axes = _sweep_axes({**dict(suite_axes), **raw.pop("sweep", {})}, sw)
+        merged = _merge(defaults, raw)
+        model = merged.get("model")
+        if isinstance(model, str) and model.endswith(".xml"):   # before the derived axes read it
+            merged["model"] = _resolve_path(model, base)
         for point in _points(axes):
             raw_p = _apply_point(merged, point, sw)
             pw = sw if not point else f"{sw} at {_point_name(point)}"

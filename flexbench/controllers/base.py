@@ -184,7 +184,7 @@ def registry() -> dict[str, type[Controller]]:
         if name not in out:
             try:
                 out[name] = _check_class(ep.load(), f"entry point {name!r} ({ep.value})")
-            except RegistryError:
+            except Exception:  # noqa: BLE001  (a broken plug-in must not break the listing)
                 continue
     return out
 
@@ -238,4 +238,4 @@ def make_controller(spec: str, params: Mapping[str, Any] | None = None) -> Contr
     Params = cls.Params
     if not dataclasses.is_dataclass(Params):
         raise RegistryError(f"controller {spec!r}: Params must be a dataclass")
-    return cls(from_mapping(Params, params or {}, where=f"controllers.{spec}"))
+    return cls(from_mapping(Params, params or {}, where=f"params.{spec}"))

@@ -34,9 +34,9 @@ __all__ = ["StochasticParams", "StochasticController", "FastLoopParams"]
 class FastLoopParams(SlowParams):
     """Slow-control parameters plus the fast loop's LQR weights (see :class:`FastWeights`)."""
 
-    q_xi: float = 0.0
-    q_xi_dot: float = 0.1
-    r: float = 1.0
+    q_xi: float | tuple[float, ...] = 0.0
+    q_xi_dot: float | tuple[float, ...] = 0.1
+    r: float | tuple[float, ...] = 1.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -59,18 +59,24 @@ class StochasticParams(FastLoopParams):
     q : float or None
         Intensity of the shaping filter's white noise w in the EKF (rad^2/s^7); ``None`` takes the
         identified q (for ``shaping = "nominal"`` it must be given).
+    q_scale : float
+        Factor on q. The identified q scales with the square of the hammer impulse, so
+        ``q_scale = 100`` is what a ten times harder blow would have given (a sensitivity study).
     accel_noise : float
         Intensity of the white noise on theta'' besides xi ((rad/s^2)^2 s): the slow model's error.
     """
 
     shaping: str = "identify"
     q: float | None = None
+    q_scale: float = 1.0
     accel_noise: float = 1e-6
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.q is not None and not (math.isfinite(self.q) and self.q > 0):
             raise ParameterError(f"q = {self.q!r}: the covariance must be > 0")
+        if not (math.isfinite(self.q_scale) and self.q_scale > 0):
+            raise ParameterError(f"q_scale = {self.q_scale!r}: must be > 0")
         if self.shaping == "nominal" and self.q is None:
             raise ParameterError("shaping = 'nominal' needs q (the noise intensity has no nominal value)")
 
@@ -102,8 +108,9 @@ class StochasticController(SlowController):
             sf = ShapingFilter.from_json(p.shaping)
         if sf.n != context.n_joints:
             raise ParameterError(f"shaping filter has {sf.n} joints; the model has {context.n_joints}")
-        if p.q is not None:
-            sf = ShapingFilter(sf.omega_n, sf.zeta, (p.q,) * sf.n, sf.b)
+        if p.q is not None or p.q_scale != 1.0:
+            q = (p.q,) * sf.n if p.q is not None else sf.q
+            sf = ShapingFilter(sf.omega_n, sf.zeta, tuple(x * p.q_scale for x in q), sf.b)
         return sf
 
     def _init_estimator(self, context: Context) -> None:

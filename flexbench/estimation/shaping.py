@@ -48,12 +48,16 @@ class ShapingFilter:
     b: tuple[float, ...]
 
     def __post_init__(self) -> None:
+        for key in _KEYS:    # one joint may be given as plain numbers
+            if isinstance(getattr(self, key), (int, float)):
+                object.__setattr__(self, key, (getattr(self, key),))
         n = len(self.omega_n)
         for key in _KEYS:
             v = getattr(self, key)
-            if isinstance(v, (int, float)):
-                v = (v,)
-            v = tuple(float(x) for x in v)
+            try:
+                v = tuple(float(x) for x in v)
+            except (TypeError, ValueError):
+                raise IdentificationError(f"shaping filter: {key} = {v!r}: must be numbers") from None
             if len(v) != n or n == 0:
                 raise IdentificationError(f"shaping filter: {key} has {len(v)} values, omega_n has {n}")
             if not all(math.isfinite(x) for x in v):
