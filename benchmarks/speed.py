@@ -9,7 +9,9 @@
 2. Controller cost: µs per control step of each built-in controller (the harness times every call),
    mean and p99, on the paper's nominal scenario.
 3. With ``--suites``: the ``paper`` suite end to end (a fresh ``flexbench run paper``: identification,
-   all episodes, figures, recording), and episodes/s of a suite at ``--jobs 1`` and ``--jobs 2``.
+   all episodes, figures, recording), and episodes/s of the ``paper-sweep`` suite's episode phase
+   (identification and episodes, in fresh processes, report and recording excluded) at one and two
+   workers.
 
 The figures vary between machines and runs (a shared VM here); compare the ratios measured in one run.
 Each timing is the best of several repetitions, interleaved so that slow phases of the machine hit
@@ -35,7 +37,7 @@ from flexbench.harness import run_episode
 from flexbench.measurement import MeasurementSpec
 from flexbench.plant import Plant
 from flexbench.reference import ReferenceSpec, sample_reference
-from flexbench.scenario import ControllerSpec, load_suite
+from flexbench.scenario import load_suite
 
 
 class Zero(Controller):
@@ -95,21 +97,50 @@ def controller_cost(repeats: int = 3) -> dict:
 
 
 def suite_timings(jobs_suite: str = "paper-sweep") -> dict:
+    """The paper suite end to end (a fresh ``flexbench run paper`` process), and the episode phase of
+    ``jobs_suite`` (identification and all episodes, with the workers' start-up; without the report
+    and the recording, which run after it in one process) at one and two workers."""
     res = {}
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         subprocess.run([sys.executable, "-m", "flexbench.cli", "run", "paper", "--out", str(Path(tmp) / "p"),
                         "--jobs", str(os.cpu_count() or 1)], check=True, capture_output=True)
         res["paper_end_to_end_s"] = time.perf_counter() - t0
-        suite = load_suite(jobs_suite)
         for jobs in (1, 2):
-            t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "flexbench.cli", "run", jobs_suite, "--out",
-                            str(Path(tmp) / f"j{jobs}"), "--jobs", str(jobs), "--no-recording"],
-                           check=True, capture_output=True)
-            res[f"episodes_per_s_jobs{jobs}"] = suite.n_episodes / (time.perf_counter() - t0)
+            code = ("import sys, time; from flexbench.scenario import load_suite; from flexbench.runner import run_suite; "
+                    f"s = load_suite({jobs_suite!r}); t = time.perf_counter(); "
+                    f"run_suite(s, {str(Path(tmp) / f'j{jobs}')!r}, jobs={jobs}, record=False, report=False); "
+                    "print(s.n_episodes / (time.perf_counter() - t))")
+            out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+            res[f"episodes_per_s_jobs{jobs}"] = float(out.stdout.strip().splitlines()[-1])
         res["speedup_jobs2"] = res["episodes_per_s_jobs2"] / res["episodes_per_s_jobs1"]
     return res
+
+
+def _episodes(_: int) -> float:
+    from flexbench.scenario import Scenario
+
+    scen = Scenario(name="probe", measurement=MeasurementSpec(("theta", "phi"), 1e-4))
+    run_episode(scen, "composite", 99)          # warm: build the runtime once
+    t0 = time.perf_counter()
+    for seed in range(4):
+        run_episode(scen, "composite", seed)
+    return time.perf_counter() - t0
+
+
+def parallel_ceiling(repeats: int = 3) -> float:
+    """How much two processes gain over one on this machine for this workload: the same batch of
+    episodes run alone and twice at once (best of ``repeats``); 2.0 would be perfect scaling."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork")
+    alone, both = [], []
+    for _ in range(repeats):
+        with ctx.Pool(1) as pool:
+            alone.append(pool.map(_episodes, [0])[0])
+        with ctx.Pool(2) as pool:
+            both.append(max(pool.map(_episodes, [0, 1])))
+    return 2 * min(alone) / min(both)
 
 
 def main() -> None:
@@ -127,6 +158,8 @@ def main() -> None:
         print(f"paper suite end to end   {s['paper_end_to_end_s']:8.1f} s (goal < 20 s)")
         print(f"paper-sweep episodes/s   jobs 1: {s['episodes_per_s_jobs1']:.2f}, jobs 2: "
               f"{s['episodes_per_s_jobs2']:.2f}, speed-up {s['speedup_jobs2']:.2f}x (goal >= 1.8x)")
+        print(f"two processes at once    speed-up {parallel_ceiling():.2f}x for the same episodes run "
+              "independently (this machine's ceiling for the workload)")
 
 
 if __name__ == "__main__":

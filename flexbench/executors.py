@@ -11,6 +11,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import multiprocessing
 import os
+import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
@@ -63,11 +64,20 @@ def _worker_init() -> None:
 
 
 class ProcessExecutor:
-    """A local process pool of ``jobs`` workers (``forkserver`` start: no state inherited)."""
+    """A local process pool of ``jobs`` workers.
+
+    Workers are forked when this process runs a single thread (they start at once, with the modules
+    already imported), else started by a fork server (``spawn`` off POSIX): forking a process with
+    threads is unsafe.
+    """
 
     def __init__(self, jobs: int) -> None:
         self.jobs = max(1, int(jobs))
-        self._ctx = multiprocessing.get_context("forkserver" if os.name == "posix" else "spawn")
+        if os.name != "posix":
+            method = "spawn"
+        else:
+            method = "fork" if threading.active_count() == 1 else "forkserver"
+        self._ctx = multiprocessing.get_context(method)
         self._pool: cf.ProcessPoolExecutor | None = None
 
     def _new_pool(self, workers: int) -> cf.ProcessPoolExecutor:

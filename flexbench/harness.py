@@ -19,7 +19,7 @@ import numpy as np
 from .arm import ArmModel, load_arm
 from .controllers.base import Context, Controller, make_controller
 from .errors import FlexbenchError
-from .identify import identify
+from .identify import IdentificationResult, identify
 from .metrics import episode_metrics
 from .nominal import NominalModel
 from .plant import Plant
@@ -80,6 +80,12 @@ class ScenarioRuntime:
     times: np.ndarray
     ref: np.ndarray
     _identified: Any = None
+
+    def provide_identification(self, shaping) -> None:
+        """Use ``shaping``, identified on this scenario's plant elsewhere (the same experiment and
+        seed), instead of running the experiment here."""
+        if self._identified is None:
+            self._identified = IdentificationResult(shaping)
 
     def identification(self):
         """The hammer-test identification on this scenario's plant (run once, then cached)."""

@@ -131,8 +131,24 @@ def _episode(episodes, scenario, controller):
     return None
 
 
-def paper_claims(rows: Sequence[dict], episodes: Sequence, meta: dict) -> list[Claim]:
-    """Verdicts on the paper's three claims from the ``nominal`` and ``mismatch`` scenarios."""
+def _modes(analysis: dict, scenario: str, controller: str) -> str:
+    modes = analysis.get("eigenvalues", {}).get(scenario, {}).get(controller)
+    return f"{controller} {modes[0]}" if modes else ""
+
+
+def _mechanism(analysis: dict, scenario: str, controllers: Sequence[str]) -> str:
+    parts = [m for m in (_modes(analysis, scenario, c) for c in controllers) if m]
+    if not parts:
+        return ""
+    return (f" Dominant closed-loop eigenvalue at rest in `{scenario}` (1/s; > 0 is unstable): "
+            + "; ".join(parts) + ".")
+
+
+def paper_claims(rows: Sequence[dict], episodes: Sequence, meta: dict, analysis: dict | None = None
+                 ) -> list[Claim]:
+    """Verdicts on the paper's three claims from the ``nominal`` and ``mismatch`` scenarios, with the
+    dominant closed-loop eigenvalues of ``analysis`` (analysis.json) as the mechanism where given."""
+    analysis = analysis or {}
     claims = []
     d = _displacement(meta, "nominal")
     # Claim 1 (Fig. 4)
@@ -147,7 +163,8 @@ def paper_claims(rows: Sequence[dict], episodes: Sequence, meta: dict) -> list[C
                        for r in rs[:5])
         verdict = "reproduced" if all(fails) else ("partly reproduced" if any(fails) else "not reproduced")
         claims.append(Claim(1, text1, verdict, f"{sum(fails)}/{len(rs)} episodes fail to follow "
-                            f"(criterion: diverged or max |e| >= {CRITERIA['fails_to_follow']:.0%} of d). {ev}"))
+                            f"(criterion: diverged or max |e| >= {CRITERIA['fails_to_follow']:.0%} of d). {ev}."
+                            + _mechanism(analysis, "nominal", ["rigid", "slow"])))
     # Claim 2 (Fig. 5)
     text2 = ("Fig. 5: the composite and the stochastic controller both track, indistinguishable at plot scale "
              "(eps = 0.01).")
@@ -168,8 +185,8 @@ def paper_claims(rows: Sequence[dict], episodes: Sequence, meta: dict) -> list[C
               f"{_fmt(rsto[0]['max_error'])} rad (criterion: < {CRITERIA['tracks']:.0%} of d = "
               f"{CRITERIA['tracks'] * d:.3g} rad); both track in {sum(both)}/{len(both)} seeds; "
               f"max |theta_composite - theta_stochastic| = {_fmt(diff)} rad on the representative seed "
-              f"(criterion: < {CRITERIA['indistinguishable']:.0%} of d)")
-        claims.append(Claim(2, text2, verdict, ev))
+              f"(criterion: < {CRITERIA['indistinguishable']:.0%} of d).")
+        claims.append(Claim(2, text2, verdict, ev + _mechanism(analysis, "nominal", ["composite", "stochastic"])))
     # Claim 3 (Fig. 6)
     text3 = ("Fig. 6: with eps = 0.015 assumed while the true eps = 0.02, the stochastic scheme is more robust "
              "than the composite one.")
@@ -189,8 +206,9 @@ def paper_claims(rows: Sequence[dict], episodes: Sequence, meta: dict) -> list[C
         ev = (f"stochastic better (finished, and lower RMS error) in {sum(better)}/{len(better)} seeds; "
               f"composite: {rc[0]['status']}, RMS |e| = {_fmt(rc[0]['rms_error'])} rad, max {_fmt(rc[0]['max_error'])};"
               f" stochastic: {rsto[0]['status']}, RMS |e| = {_fmt(rsto[0]['rms_error'])} rad, max "
-              f"{_fmt(rsto[0]['max_error'])}" + (f" ({rsto[0]['message']})" if rsto[0]["status"] != "ok" else ""))
-        claims.append(Claim(3, text3, verdict, ev))
+              f"{_fmt(rsto[0]['max_error'])}" + (f" ({rsto[0]['message']})" if rsto[0]["status"] != "ok" else "")
+              + ".")
+        claims.append(Claim(3, text3, verdict, ev + _mechanism(analysis, "mismatch", ["composite", "stochastic"])))
     return claims
 
 
@@ -479,11 +497,11 @@ def write_report(out: Path, *, suite=None, rows: Sequence[dict] | None = None, e
     figs: list[Path] = []
     if meta.get("report") == "paper":
         lines += ["## The paper's claims", ""]
-        for c in paper_claims(rows, episodes, meta):
+        for c in paper_claims(rows, episodes, meta, analysis):
             lines += [f"**Claim {c.number}** — {c.text}", "", f"*Verdict: {c.verdict}.* {c.evidence}", ""]
         figs += _paper_figures(out, episodes)
-        if analysis.get("note"):
-            lines += [analysis["note"], ""]
+        lines += ["Why, and under which conditions claim 3 holds: docs/paper.md (`flexbench run paper-sweep`, "
+                  "`python -m flexbench.benchmarks.eigen_sensitivity`).", ""]
     if meta.get("report") == "paper-sweep":
         lines += ["## The paper's claims across eps and seeds", "",
                   "Fraction of seeds for which each claim holds (criteria as for the `paper` suite, "

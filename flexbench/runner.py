@@ -11,6 +11,7 @@ number of workers (bar the wall-clock columns, see results.NONDETERMINISTIC_COLU
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import time
@@ -19,7 +20,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import OutputError, ScenarioError
+from .errors import FlexbenchError, OutputError, ScenarioError
+from .estimation.shaping import ShapingFilter
 from .executors import EXECUTORS, WorkerCrash, make_executor
 from .harness import Episode, run_episode, runtime_for
 from .metrics import METRICS
@@ -40,6 +42,12 @@ class Task:
     seed_index: int
     seed: int
     keep_series: bool
+    #: The shaping filter identified on this scenario's plant beforehand (ShapingFilter.to_dict()), so
+    #: that workers do not each run the experiment again.
+    shaping: dict | None = None
+    #: Where the worker itself writes the series of a kept episode (workers on this machine), instead
+    #: of sending it back to the parent (remote workers).
+    out_dir: str | None = None
 
     @property
     def key(self) -> tuple:
@@ -96,6 +104,8 @@ def run_task(task: Task) -> TaskResult:
     suite = task.suite
     scenario = suite.scenarios[task.scenario_index]
     spec: ControllerSpec = suite.controllers[task.controller_index]
+    if task.shaping is not None:
+        runtime_for(scenario).provide_identification(ShapingFilter.from_dict(task.shaping))
     ep = run_episode(scenario, spec, task.seed)
     row: dict[str, Any] = {"scenario": scenario.name, "controller": spec.name, "seed": task.seed,
                            "seed_index": task.seed_index, "status": ep.status}
@@ -108,7 +118,38 @@ def run_task(task: Task) -> TaskResult:
     row["scenario_hash"] = scenario.hash()
     row["wall_time"] = ep.wall_time
     ident = runtime_for(scenario)._identified
-    return TaskResult(row, ep if task.keep_series else None, ident.shaping.to_dict() if ident is not None else None)
+    keep = ep if task.keep_series else None
+    if keep is not None and task.out_dir is not None:
+        save_series(Path(task.out_dir), ep, task.seed_index)
+        keep = None
+    return TaskResult(row, keep, ident.shaping.to_dict() if ident is not None else None)
+
+
+def identify_task(job: tuple[Suite, int]) -> tuple[int, dict | None]:
+    """Identify the plant of scenario ``job[1]`` (a worker function): its shaping filter as a dict,
+    or None when the experiment fails (the episodes then report the failure themselves)."""
+    suite, i = job
+    try:
+        return i, runtime_for(suite.scenarios[i]).identification().shaping.to_dict()
+    except FlexbenchError:
+        return i, None
+
+
+def _needs_identification(suite: Suite) -> bool:
+    return any(_spec_identifies(c) for c in suite.controllers)
+
+
+def _spec_identifies(spec: ControllerSpec) -> bool:
+    return spec.target == "stochastic" and spec.param_dict.get("shaping", "identify") == "identify"
+
+
+def _identifies(suite: Suite, task: Task) -> bool:
+    return _spec_identifies(suite.controllers[task.controller_index])
+
+
+def _work(item: Task | tuple[Suite, int]):
+    """The worker function: an episode (a Task) or an identification experiment (suite, scenario)."""
+    return identify_task(item) if isinstance(item, tuple) else run_task(item)
 
 
 def _crash_row(task: Task, message: str) -> dict:
@@ -199,8 +240,27 @@ def run_suite(suite: Suite, out: Path, *, jobs: int = 1, executor: str = "proces
     last = time.monotonic()
     interrupted = False
     try:
-        if ex is not None:
-            for task, res in ex.run(run_task, todo):
+        if ex is not None and executor != "ray":
+            # Local workers write the series themselves: the parent does not unpickle and compress them.
+            todo = [dataclasses.replace(t, out_dir=str(out)) for t in todo]
+        # With several workers, the identification experiments (one per scenario, not one per
+        # worker) run first, side by side with the episodes that do not need them; the episodes that
+        # do follow, carrying the result.
+        waiting: list[Task] = []
+        first: list[Any] = list(todo)
+        if ex is not None and ex.jobs > 1 and _needs_identification(suite):
+            waiting = [t for t in todo if _identifies(suite, t)]
+            scen = sorted({t.scenario_index for t in waiting})
+            first = [(suite, i) for i in scen] + [t for t in todo if not _identifies(suite, t)]
+        shaping: dict[int, dict | None] = {}
+        for batch in ([first, waiting] if ex is not None else []):
+            if batch is waiting:
+                batch = [dataclasses.replace(t, shaping=shaping.get(t.scenario_index)) for t in waiting]
+            for task, res in ex.run(_work, batch):
+                if isinstance(task, tuple):                 # an identification experiment
+                    if not isinstance(res, WorkerCrash):
+                        shaping[res[0]] = res[1]
+                    continue
                 if isinstance(res, WorkerCrash):
                     row = _crash_row(task, res.message)
                 else:
