@@ -504,7 +504,8 @@ def load_suite(name_or_path: str, *, seed: int | None = None, controllers: list[
              for k, v in p.items()}
         target = variants.get(c, "")
         try:
-            make_controller(target or c, p)   # validates the name and the parameters now, before anything runs
+            # The name, the parameters and the input files they name, now, before anything runs.
+            make_controller(target or c, p).check_inputs()
         except FlexbenchError as exc:
             raise type(exc)(f"{where}: {exc}") from None
         specs.append(ControllerSpec(c, tuple(sorted((k, tuple(v) if isinstance(v, list) else v)

@@ -127,6 +127,13 @@ class Controller(abc.ABC):
             Motor torque (N m).
         """
 
+    def check_inputs(self) -> None:
+        """Validate external inputs named by the parameters (files), before any episode runs.
+
+        Called when a suite is loaded, so that a bad input file is a load error (exit code 2) rather
+        than a failed episode. The default checks nothing.
+        """
+
     # -- helpers for subclasses ------------------------------------------------------------
 
     def check_channels(self, layout: MeasurementLayout) -> None:

@@ -94,6 +94,10 @@ class StochasticController(SlowController):
 
     Params = StochasticParams
 
+    def check_inputs(self) -> None:
+        if self.params.shaping not in ("identify", "nominal"):
+            ShapingFilter.from_json(self.params.shaping)     # raises IdentificationError naming the file
+
     def _shaping(self, context: Context) -> ShapingFilter:
         p = self.params
         if p.shaping == "identify":
