@@ -127,12 +127,14 @@ def _print_table(rows) -> None:
            f"{'max_after':>10s} {'resid_osc':>10s} {'peak_tau':>9s} {'us/step':>8s}"
     print(head)
     print("-" * len(head))
+    def num(x: float, w: int = 10) -> str:
+        return f"{x:>{w}.3g}" if x == x else f"{'—':>{w}s}"
+
     for a in aggs:
-        f = lambda k: a[f"{k}_mean"]  # noqa: E731
-        num = lambda x, w=10: f"{x:>{w}.3g}" if x == x else f"{'—':>{w}s}"  # noqa: E731
-        print(f"{a['scenario']:{ws}s} {a['controller']:{wc}s} {a['n_ok']:>4d}/{a['n']:<3d} "
-              f"{num(f('rms_error'))} {num(f('max_error'))} {num(f('max_error_after_motion'))} "
-              f"{num(f('residual_oscillation'))} {num(f('peak_torque'), 9)} {num(f('compute_us_mean'), 8)}")
+        cells = [num(a[f"{k}_mean"]) for k in ("rms_error", "max_error", "max_error_after_motion",
+                                               "residual_oscillation")]
+        print(f"{a['scenario']:{ws}s} {a['controller']:{wc}s} {a['n_ok']:>4d}/{a['n']:<3d} " + " ".join(cells)
+              + f" {num(a['peak_torque_mean'], 9)} {num(a['compute_us_mean_mean'], 8)}")
     print("(means over the finished episodes; rad, N m, µs per control step)")
 
 

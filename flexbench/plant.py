@@ -218,50 +218,48 @@ class Plant:
         ctrl[:] = self._hold
         status, message, k_end = "ok", "", N
         k0 = 0
-        caught = _MujocoWarnings().__enter__()
-        try:
-            while k0 < N:
-                k1 = min(k0 + _BLOCK, N)
-                for k in range(k0, k1):
-                    xk = X_rows[k]
-                    xk[:nq] = qpos
-                    xk[nq:] = qvel
-                    y = xk[iy] + noise_rows[k]
-                    t0 = clock()
-                    u = policy(t_list[k], y, ref_rows[k])
-                    T[k] = clock() - t0
-                    try:
-                        ushape = u.shape
-                    except AttributeError:
-                        u = np.asarray(u, dtype=float)
-                        ushape = u.shape
-                    if ushape != shape:
-                        raise _BadOutput(f"controller returned a torque of shape {ushape}, expected {shape}")
-                    U_rows[k][:] = u
-                    if tel_rows is not None:
-                        tel_rows[k][:] = telemetry
-                    if not delay:
-                        ctrl[:] = u
-                    step(m, d, n_sub)
-                    if delay:
-                        ctrl[:] = u
-                X[k1, :nq] = qpos
-                X[k1, nq:] = qvel
-                bad = self._check_block(X, U, k0, k1, warn0, times)
+        with _MujocoWarnings() as caught:
+            try:
+                while k0 < N:
+                    k1 = min(k0 + _BLOCK, N)
+                    for k in range(k0, k1):
+                        xk = X_rows[k]
+                        xk[:nq] = qpos
+                        xk[nq:] = qvel
+                        y = xk[iy] + noise_rows[k]
+                        t0 = clock()
+                        u = policy(t_list[k], y, ref_rows[k])
+                        T[k] = clock() - t0
+                        try:
+                            ushape = u.shape
+                        except AttributeError:
+                            u = np.asarray(u, dtype=float)
+                            ushape = u.shape
+                        if ushape != shape:
+                            raise _BadOutput(f"controller returned a torque of shape {ushape}, expected {shape}")
+                        U_rows[k][:] = u
+                        if tel_rows is not None:
+                            tel_rows[k][:] = telemetry
+                        if not delay:
+                            ctrl[:] = u
+                        step(m, d, n_sub)
+                        if delay:
+                            ctrl[:] = u
+                    X[k1, :nq] = qpos
+                    X[k1, nq:] = qvel
+                    bad = self._check_block(X, U, k0, k1, warn0, times)
+                    if bad is not None:
+                        status, message, k_end = bad
+                        break
+                    k0 = k1
+            except Exception as exc:  # a failing controller is a recorded outcome, not a crash
+                k = locals().get("k", k0)  # X[k] was recorded before the failing call
+                bad = self._check_block(X, U, k0, k, warn0, times)
                 if bad is not None:
                     status, message, k_end = bad
-                    break
-                k0 = k1
-        except Exception as exc:  # a failing controller is a recorded outcome, not a crash
-            k = locals().get("k", k0)  # X[k] was recorded before the failing call
-            bad = self._check_block(X, U, k0, k, warn0, times)
-            if bad is not None:
-                status, message, k_end = bad
-            else:
-                text = exc.args[0] if isinstance(exc, _BadOutput) else f"{type(exc).__name__}: {exc}"
-                status, message, k_end = "error", f"controller failed at t = {times[k]:.4f} s: {text}", k
-        finally:
-            caught.__exit__()
+                else:
+                    text = exc.args[0] if isinstance(exc, _BadOutput) else f"{type(exc).__name__}: {exc}"
+                    status, message, k_end = "error", f"controller failed at t = {times[k]:.4f} s: {text}", k
         if status == "diverged" and caught.messages:
             message += f" (MuJoCo: {' '.join(caught.messages[0].split())})"
         X = X[:k_end]
