@@ -112,6 +112,19 @@ def test_slow_law_single_link_closed_form(single, lp, lv):
     assert rel[0] < 5e-6 and rel[1] < 1e-6 and rel[2] < 1e-7, rel
 
 
+def test_slow_law_corrective_error_is_second_order_in_h(single):
+    # The corrective term's error is the truncation of central differences: it shrinks as h^2.
+    th, thd = np.array([0.7]), np.array([-0.4])
+    ref = np.array([[0.2], [0.5], [-1.0], [2.0], [-3.0]])
+    want = closed_form_single(0.7, -0.4, ref[:, 0], 16.0, 8.0, 0.01)[3]
+    errs = []
+    for h in (2e-3, 1e-3):
+        law = SlowLaw(single, np.array([16.0]), np.array([8.0]), h=h)
+        law(th, thd, ref)
+        errs.append(abs(law.terms.eps_tau_s1[0] - want))
+    assert errs[0] / errs[1] == pytest.approx(4.0, rel=0.05)
+
+
 def test_slow_law_without_corrective_is_tau_s0(single):
     rng = np.random.default_rng(3)
     full = SlowLaw(single, np.array([16.0]), np.array([8.0]))
