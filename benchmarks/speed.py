@@ -50,7 +50,10 @@ class Zero(Controller):
         return self._u
 
 
-def harness_overhead(n_steps: int = 5000, repeats: int = 7) -> dict:
+def harness_overhead(n_steps: int = 5000, pairs: int = 15) -> dict:
+    """µs/step of a bare ``mj_step`` loop and of the harness loop with a zero-torque controller, timed
+    in back-to-back pairs; the ratio is the median of the pairs' ratios (robust to the shared
+    machine's speed drifting between measurements), the µs figures the best of each."""
     arm = load_arm("single_link")
     m = arm.model
     d = mujoco.MjData(m)
@@ -59,20 +62,23 @@ def harness_overhead(n_steps: int = 5000, repeats: int = 7) -> dict:
     ref = sample_reference(ReferenceSpec(), times, arm.n)
     noise = plant.draw_noise(np.random.default_rng(0), n_steps)
     zero = Zero()
-    bare, loop = [], []
-    for _ in range(repeats):
+    zero.reset(_ctx(plant))
+    bare, loop, ratios = [], [], []
+    for _ in range(pairs):
         mujoco.mj_resetData(m, d)
         t0 = time.perf_counter()
         for _ in range(n_steps):
             mujoco.mj_step(m, d)
-        bare.append(time.perf_counter() - t0)
+        b = time.perf_counter() - t0
         plant.reset(np.zeros(1))
-        zero.reset(None if False else _ctx(plant))
         t0 = time.perf_counter()
         plant.run(zero.step, times, ref, noise)
-        loop.append(time.perf_counter() - t0)
-    b, h = min(bare) / n_steps * 1e6, min(loop) / n_steps * 1e6
-    return {"bare_us": b, "harness_us": h, "ratio": h / b}
+        h = time.perf_counter() - t0
+        bare.append(b)
+        loop.append(h)
+        ratios.append(h / b)
+    return {"bare_us": min(bare) / n_steps * 1e6, "harness_us": min(loop) / n_steps * 1e6,
+            "ratio": float(np.median(ratios))}
 
 
 def _ctx(plant: Plant):
@@ -81,19 +87,18 @@ def _ctx(plant: Plant):
     return C()
 
 
-def controller_cost(repeats: int = 3) -> dict:
+def controller_cost(repeats: int = 5) -> dict:
+    """Mean and p99 controller time per step on the paper's nominal scenario: the best episode of
+    ``repeats``, the controllers taken in turn so that slow phases of the machine hit all alike."""
     suite = load_suite("paper")
     scen = next(s for s in suite.scenarios if s.name == "nominal")
-    out = {}
-    for spec in suite.controllers:
-        best = None
-        for _ in range(repeats):
-            ep = run_episode(scen, spec, seed=1)
-            m = ep.metrics
-            if best is None or m["compute_us_mean"] < best[0]:
-                best = (m["compute_us_mean"], m["compute_us_p99"])
-        out[spec.name] = best
-    return out
+    best: dict[str, tuple[float, float]] = {}
+    for _ in range(repeats):
+        for spec in suite.controllers:
+            m = run_episode(scen, spec, seed=1).metrics
+            if spec.name not in best or m["compute_us_mean"] < best[spec.name][0]:
+                best[spec.name] = (m["compute_us_mean"], m["compute_us_p99"])
+    return best
 
 
 def suite_timings(jobs_suite: str = "paper-sweep") -> dict:
@@ -149,10 +154,12 @@ def main() -> None:
     args = ap.parse_args()
     h = harness_overhead()
     print(f"bare mj_step loop        {h['bare_us']:8.2f} us/step")
-    print(f"harness, zero controller {h['harness_us']:8.2f} us/step   ratio {h['ratio']:.2f} (goal <= 1.5)")
-    print("controller cost per control step (mean / p99, us):")
+    print(f"harness, zero controller {h['harness_us']:8.2f} us/step   ratio {h['ratio']:.2f} (median of paired "
+          "runs; goal <= 1.5)")
+    print("controller cost per control step (mean / p99, us; and the mean in bare mj_step steps, which")
+    print("cancels most of the shared machine's speed changes between runs):")
     for name, (mean, p99) in controller_cost().items():
-        print(f"  {name:12s} {mean:8.1f} / {p99:8.1f}")
+        print(f"  {name:12s} {mean:8.1f} / {p99:8.1f}   = {mean / h['bare_us']:5.2f} mj_steps")
     if args.suites:
         s = suite_timings()
         print(f"paper suite end to end   {s['paper_end_to_end_s']:8.1f} s (goal < 20 s)")

@@ -214,6 +214,8 @@ class Plant:
         X_rows, U_rows, noise_rows, ref_rows = list(X), list(U), list(noise), list(ref)
         tel_rows = None if TEL is None else list(TEL)
         t_list = times.tolist()
+        T_list = [0] * N        # controller wall time per step (ns), into T at the end
+        previous = self._hold   # what the actuators apply before the first (delayed) command
         warn0 = self._warning_count()
         ctrl[:] = self._hold
         status, message, k_end = "ok", "", N
@@ -229,22 +231,19 @@ class Plant:
                         y = xk[iy] + noise_rows[k]
                         t0 = clock()
                         u = policy(t_list[k], y, ref_rows[k])
-                        T[k] = clock() - t0
-                        try:
-                            ushape = u.shape
-                        except AttributeError:
-                            u = np.asarray(u, dtype=float)
-                            ushape = u.shape
-                        if ushape != shape:
-                            raise _BadOutput(f"controller returned a torque of shape {ushape}, expected {shape}")
-                        U_rows[k][:] = u
+                        T_list[k] = clock() - t0
+                        if u.shape != shape:      # not an ndarray: AttributeError, reported below
+                            raise _BadOutput(f"controller returned a torque of shape {u.shape}, expected {shape}")
+                        uk = U_rows[k]
+                        uk[:] = u
                         if tel_rows is not None:
                             tel_rows[k][:] = telemetry
-                        if not delay:
-                            ctrl[:] = u
+                        if delay:                 # this period runs on the previous command
+                            ctrl[:] = previous
+                            previous = uk
+                        else:
+                            ctrl[:] = uk
                         step(m, d, n_sub)
-                        if delay:
-                            ctrl[:] = u
                     X[k1, :nq] = qpos
                     X[k1, nq:] = qvel
                     bad = self._check_block(X, U, k0, k1, warn0, times)
@@ -258,12 +257,19 @@ class Plant:
                 if bad is not None:
                     status, message, k_end = bad
                 else:
-                    text = exc.args[0] if isinstance(exc, _BadOutput) else f"{type(exc).__name__}: {exc}"
+                    if isinstance(exc, _BadOutput):
+                        text = exc.args[0]
+                    elif isinstance(exc, AttributeError) and _raised_here(exc):   # u.shape of a non-array
+                        text = (f"controller returned a {type(locals().get('u')).__name__}, expected a numpy "
+                                f"array of shape {shape}")
+                    else:
+                        text = f"{type(exc).__name__}: {exc}"
                     status, message, k_end = "error", f"controller failed at t = {times[k]:.4f} s: {text}", k
         if status == "diverged" and caught.messages:
             message += f" (MuJoCo: {' '.join(caught.messages[0].split())})"
         X = X[:k_end]
         U = U[:k_end]
+        T[:] = T_list
         applied = self._applied(U)
         t_end = float(times[k_end - 1] + self.dt) if k_end else 0.0
         if status != "ok" and k_end < N:
@@ -316,6 +322,14 @@ class Plant:
 
 class _BadOutput(Exception):
     pass
+
+
+def _raised_here(exc: BaseException) -> bool:
+    """Whether ``exc`` was raised in :meth:`Plant.run` itself rather than inside the controller."""
+    tb = exc.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    return tb is not None and tb.tb_frame.f_code is Plant.run.__code__
 
 
 class _MujocoWarnings:

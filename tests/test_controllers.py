@@ -101,7 +101,7 @@ def test_slow_law_single_link_closed_form(single, lp, lv):
         assert t.tau_s0[0] == pytest.approx(tau_s0, rel=1e-12, abs=1e-12)
         assert t.psi_s0[0] == pytest.approx(psi, rel=1e-12, abs=1e-12)
         assert t.v[0] == pytest.approx(ref[2, 0] - lp * (th - ref[0, 0]) - lv * (thd - ref[1, 0]), rel=1e-13)
-        got.append((t.eps_tau_s1[0], t.psi_s0_dot[0], tau[0]))
+        got.append((t.eps_tau_s1[0], law.psi_s0_dot()[0], tau[0]))
         want.append((eps_tau_s1, psi1, tau_s0 + eps_tau_s1))
     got, want = np.array(got), np.array(want)
     # errors relative to the typical size (RMS) of each quantity over the samples: the O(h^2)

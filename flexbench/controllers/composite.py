@@ -106,7 +106,7 @@ class CompositeController(SlowController):
     def _fast(self, tau_s: np.ndarray) -> np.ndarray:
         terms = self.law.terms
         # xi = J_l0^-1 psi_f with psi_f = psi - psi_s0, and its rate from psi' - psi_s0'.
-        self._xi = xi = self._G_x @ self.ekf.state - self._G_s @ np.concatenate((terms.psi_s0, terms.psi_s0_dot))
+        self._xi = xi = self._G_x @ self.ekf.state - self._G_s @ np.concatenate((terms.psi_s0, self.law.psi_s0_dot()))
         return -(self.K_f @ xi)
 
     def _propagate(self, tau: np.ndarray, tau_f: np.ndarray) -> None:

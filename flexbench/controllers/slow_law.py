@@ -47,13 +47,12 @@ def per_joint(value: float | tuple[float, ...], n: int, name: str) -> np.ndarray
 
 @dataclass
 class SlowTerms:
-    """The parts of the last slow control, each shape (n,): torques in N m, psi_s0' in N m/s,
-    ``v`` the commanded reduced-model acceleration in rad/s^2."""
+    """The parts of the last slow control, each shape (n,): torques in N m, ``v`` the commanded
+    reduced-model acceleration in rad/s^2 (psi_s0' on demand: :meth:`SlowLaw.psi_s0_dot`)."""
 
     tau_s0: np.ndarray
     eps_tau_s1: np.ndarray
     psi_s0: np.ndarray
-    psi_s0_dot: np.ndarray
     v: np.ndarray
 
 
@@ -96,8 +95,10 @@ class SlowLaw:
         lp, lv = self.lp, self.lv
         # Along the reduced closed loop e2 = -L_p e - L_v e1 (e_k the k-th derivative of e), the
         # derivatives e2, e3, e4 are linear in (e, e1): rows of C_e * e + C_de * e1.
-        self._C_e = np.stack([-lp, lv * lp, lp * lp - lp * lv * lv])
-        self._C_de = np.stack([-lv, lv * lv - lp, 2 * lp * lv - lv**3])
+        C_e = np.stack([-lp, lv * lp, lp * lp - lp * lv * lv])
+        C_de = np.stack([-lv, lv * lv - lp, 2 * lp * lv - lv**3])
+        # as one (3n, 2n) matrix acting on [e; e'] (rows: e2, e3, e4 of each joint)
+        self._C = np.hstack([np.vstack([np.diag(c) for c in C_e]), np.vstack([np.diag(c) for c in C_de])])
         self._taylor = _taylor_rows(self.h)
         self._D = np.zeros((5, n))
         self._Psi = np.zeros((3, n))      # psi_s0 at 0, +h, -h
@@ -110,15 +111,16 @@ class SlowLaw:
                             eps * (-B_m / (2 * h) + J_m / h**2)])     # psi(-h)
         self._half_over_h = 0.5 / h
         z = np.zeros(n)
-        self.terms = SlowTerms(z, z, z, z, z)
+        self.terms = SlowTerms(z, z, z, z)
 
     def __call__(self, theta: np.ndarray, theta_dot: np.ndarray, ref: np.ndarray) -> np.ndarray:
         """Slow control tau_s (N m), shape (n,), for the state estimate and the reference ``ref``, (5, n)."""
         D = self._D
         D[0] = theta
         D[1] = theta_dot
-        # rows 2..4: v, v', v'' = theta_d'' + e2, theta_d''' + e3, theta_d'''' + e4
-        np.add(ref[2:], self._C_e * (theta - ref[0]) + self._C_de * (theta_dot - ref[1]), out=D[2:])
+        # rows 2..4: v, v', v'' = theta_d'' + e2, theta_d''' + e3, theta_d'''' + e4, with
+        # [e2; e3; e4] = C [e; e'] (one product for all joints)
+        np.add(ref[2:], (self._C @ (D[:2] - ref[:2]).ravel()).reshape(3, -1), out=D[2:])
         v = D[2].copy()
         Psi = self._Psi
         if not self.corrective:
@@ -136,5 +138,9 @@ class SlowLaw:
             return tau_s0
         eps_tau_s1 = (self._W * Psi).sum(axis=0)                       # E (21)
         t.eps_tau_s1 = eps_tau_s1
-        t.psi_s0_dot = (Psi[1] - Psi[2]) * self._half_over_h           # (19), E terms neglected
         return tau_s0 + eps_tau_s1
+
+    def psi_s0_dot(self) -> np.ndarray:
+        """psi_s0' of the last call, (19) with the E terms neglected (N m/s), shape (n,)."""
+        Psi = self._Psi
+        return (Psi[1] - Psi[2]) * self._half_over_h
