@@ -34,23 +34,10 @@ from flexbench.measurement import MeasurementSpec
 from flexbench.nominal import NominalModel
 from flexbench.scenario import ControllerSpec, Scenario
 
-J_L, B_L, C_G, J_M, B_M = 0.3, 0.36, 1.47, 4.0, 1.5
-ALPHA0 = -(B_L + B_M) / (J_L + J_M)
-ALPHA1 = -C_G / (J_L + J_M)
-BETA0 = 1.0 / (J_L + J_M)
+from single_link_params import ALPHA0, ALPHA1, B_L, B_M, BETA0, C_G, J_L, J_M
 
 
 # -- helpers ------------------------------------------------------------------------------------
-
-
-@pytest.fixture(scope="module")
-def single():
-    return NominalModel.build("single_link", ArmOverrides(eps=0.01))
-
-
-@pytest.fixture(scope="module")
-def two():
-    return NominalModel.build("two_link")
 
 
 def error_derivs(e, e1, lp, lv):

@@ -17,27 +17,12 @@ import scipy.linalg
 import scipy.stats
 from filterpy.kalman import ExtendedKalmanFilter
 
-from flexbench.arm import ArmOverrides
 from flexbench.errors import IdentificationError
 from flexbench.estimation import ContinuousDiscreteEKF, DirtyDerivative, ShapingFilter, discretize
 from flexbench.estimation.process import ElasticInput, ElasticProcess, RigidInput, RigidShapingProcess
 from flexbench.estimation.shaping import fast_transfer, model_psd
-from flexbench.nominal import NominalModel
 
-J_L, B_L, C_G, J_M, B_M = 0.3, 0.36, 1.47, 4.0, 1.5
-ALPHA0 = -(B_L + B_M) / (J_L + J_M)
-ALPHA1 = -C_G / (J_L + J_M)
-BETA0 = 1.0 / (J_L + J_M)
-
-
-@pytest.fixture(scope="module")
-def single():
-    return NominalModel.build("single_link", ArmOverrides(eps=0.01))
-
-
-@pytest.fixture(scope="module")
-def two():
-    return NominalModel.build("two_link")
+from single_link_params import ALPHA0, ALPHA1, B_L, B_M, BETA0, C_G, J_L, J_M
 
 
 # -- discretize ---------------------------------------------------------------------------------------

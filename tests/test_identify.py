@@ -23,7 +23,7 @@ from flexbench.measurement import MeasurementSpec
 from flexbench.nominal import NominalModel
 from flexbench.scenario import ControllerSpec, Scenario
 
-J_L, B_L, C_G, J_M, B_M = 0.3, 0.36, 1.47, 4.0, 1.5
+from single_link_params import B_L, B_M, C_G, J_L, J_M
 MEAS = MeasurementSpec(("theta",), 1e-4)
 EPS_VALUES = (0.01, 0.02, 0.05)
 
