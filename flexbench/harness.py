@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -61,7 +61,6 @@ class Episode:
     dt: float
     t_motion_end: float
     wall_time: float = 0.0
-    extras: dict[str, Any] = field(default_factory=dict)
 
     @property
     def e(self) -> np.ndarray:

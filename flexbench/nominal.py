@@ -302,8 +302,3 @@ class NominalModel:
             defl = np.abs(v[arm.phi_dof] - v[arm.theta_dof])
             out.append((float(abs(lam_k)), float(-lam_k.real / abs(lam_k)), defl / max(defl.max(), 1e-300)))
         return sorted(out, key=lambda t: -t[0])
-
-    def new_data(self) -> mujoco.MjData:
-        """A fresh MjData of the nominal model, for controllers that simulate it (e.g. observers)."""
-        return mujoco.MjData(self.model)
-

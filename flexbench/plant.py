@@ -13,7 +13,7 @@ applied at ``t_{k+1}``). Saturation is the actuator's ``ctrlrange``. The loop st
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -68,7 +68,6 @@ class PlantRun:
     compute_ns: np.ndarray
     telemetry: np.ndarray | None
     t_end: float
-    warnings: dict = field(default_factory=dict)
 
 
 class Plant:
@@ -278,7 +277,6 @@ class Plant:
             status=status, message=message, n_samples=k_end, qpos=X[:, :nq].copy(), qvel=X[:, nq:].copy(),
             tau_cmd=U, tau=applied, y=X[:, iy] + noise[:k_end], compute_ns=T[:k_end],
             telemetry=None if TEL is None else TEL[:k_end], t_end=t_end,
-            warnings={int(w): int(self.data.warning[w].number) for w in _BAD_WARNINGS},
         )
 
     def _warning_count(self) -> int:

@@ -297,7 +297,7 @@ def save_series(out: Path, episode, seed_index: int) -> None:
     meta = {"scenario": episode.scenario, "controller": episode.controller, "seed": episode.seed,
             "seed_index": seed_index, "status": episode.status, "message": episode.message,
             "t_end": episode.t_end, "metrics": episode.metrics, "y_labels": episode.y_labels,
-            "dt": episode.dt, "t_motion_end": episode.t_motion_end, "extras": episode.extras}
+            "dt": episode.dt, "t_motion_end": episode.t_motion_end}
     buf = io.BytesIO()
     np.savez_compressed(buf, __meta__=np.array(json.dumps(meta, default=_json_default)), **arrays)
     atomic_write(d / series_name(episode.scenario, episode.controller, seed_index), buf.getvalue())
@@ -315,7 +315,7 @@ def load_series(path: Path):
     return Episode(scenario=meta["scenario"], controller=meta["controller"], seed=meta["seed"],
                    status=meta["status"], message=meta["message"], t_end=meta["t_end"], metrics=metrics,
                    telemetry=telemetry, y_labels=meta["y_labels"], dt=meta["dt"],
-                   t_motion_end=meta["t_motion_end"], extras=meta.get("extras", {}), **arrays)
+                   t_motion_end=meta["t_motion_end"], **arrays)
 
 
 def iter_series(run_dir: Path) -> Iterable[Path]:

@@ -55,9 +55,7 @@ class SlowParams:
         lv = self.lv if isinstance(self.lv, tuple) else (self.lv,)
         if isinstance(self.lp, tuple) and isinstance(self.lv, tuple) and len(lp) != len(lv):
             raise ParameterError(f"lp has {len(lp)} values and lv {len(lv)}")
-        m = max(len(lp), len(lv))
-        lp, lv = (lp * m)[:m] if len(lp) == 1 else lp, (lv * m)[:m] if len(lv) == 1 else lv
-        check_hurwitz(np.asarray(lp, float), np.asarray(lv, float), where="lp, lv")
+        check_hurwitz(*np.broadcast_arrays(np.asarray(lp, float), np.asarray(lv, float)), where="lp, lv")
         if not (math.isfinite(self.accel_noise) and self.accel_noise > 0):
             raise ParameterError(f"accel_noise = {self.accel_noise!r}: the covariance must be > 0")
         if self.jacobian_period < 1:
