@@ -52,11 +52,10 @@ def closed_loop_eigenvalues(scenario: Scenario, controller: ControllerSpec, sett
     ctrl.reset(ctx)
     if getattr(ctrl, "ekf", None) is None:
         raise TypeError(f"controller {controller.name!r} has no estimator state to linearise")
-    iy = plant._y_index
     nq, nv = m.nq, m.nv
 
     def one_step(c) -> None:
-        y = np.r_[d.qpos, d.qvel][iy]
+        y = plant.measure()
         u = c.step(0.0, y, ref)
         d.ctrl[:] = u
         mujoco.mj_step(m, d, plant.n_sub)

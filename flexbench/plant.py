@@ -176,6 +176,10 @@ class Plant:
         applied[:] = 0.0
         return X[:, self._y_index] + noise
 
+    def measure(self) -> np.ndarray:
+        """The measurement of the current state without noise, shape (n_y,)."""
+        return np.r_[self.data.qpos, self.data.qvel][self._y_index]
+
     @property
     def hold_torque(self) -> np.ndarray:
         """Motor torque that holds the rest pose set by :meth:`reset` (N m), shape (n,)."""
