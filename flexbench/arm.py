@@ -35,6 +35,7 @@ __all__ = [
     "ArmOverrides",
     "ArmModel",
     "OVERRIDE_KEYS",
+    "TRUTH_ONLY",
     "builtin_models",
     "model_path",
     "load_spec",
@@ -115,10 +116,13 @@ DEFAULT_CHAIN_JOINT = JointParams(
 )
 
 _PER_JOINT = ("eps", "link_mass", "link_length", "link_damping", "rotor_inertia", "rotor_damping",
-              "torque_limit")
+              "torque_limit", "link_friction", "rotor_friction", "actuator_lag")
 _POSITIVE = {"eps", "link_mass", "link_length", "rotor_inertia", "torque_limit"}
 #: Keys accepted in a scenario's ``[plant]`` / ``[nominal]`` tables, besides ``model``.
 OVERRIDE_KEYS = _PER_JOINT + ("gravity", "payload")
+#: Non-idealities of the real arm that a controller does not assume unless its ``[nominal]`` table
+#: names them: Coulomb friction and the actuator's lag.
+TRUTH_ONLY = ("link_friction", "rotor_friction", "actuator_lag")
 
 
 def _check_number(key: str, v: object, positive: bool) -> float:
@@ -144,6 +148,12 @@ class ArmOverrides:
     magnitude of g (m/s^2, along -z), ``payload`` a point mass at the tip of the last link (kg).
     Changing a link's mass scales its inertia with it; changing its length scales the link
     geometry, centre of mass and inertia as for a rod (mass kept).
+
+    Non-idealities (:data:`TRUTH_ONLY`): ``link_friction``, ``rotor_friction`` — Coulomb (dry)
+    friction at the link and rotor hinges (N m, MuJoCo ``frictionloss`` with the no-slip solver, so
+    that a torque below it leaves the joint at rest); ``actuator_lag`` — the time constant of a
+    first-order lag between the commanded and the applied motor torque (s; MuJoCo actuator dynamics
+    ``filter``, integrated with the rest of the state; 0 = none).
     """
 
     eps: float | tuple[float, ...] | None = None
@@ -153,6 +163,9 @@ class ArmOverrides:
     rotor_inertia: float | tuple[float, ...] | None = None
     rotor_damping: float | tuple[float, ...] | None = None
     torque_limit: float | tuple[float, ...] | None = None
+    link_friction: float | tuple[float, ...] | None = None
+    rotor_friction: float | tuple[float, ...] | None = None
+    actuator_lag: float | tuple[float, ...] | None = None
     gravity: float | None = None
     payload: float | None = None
 
@@ -334,11 +347,26 @@ def apply_overrides(spec: mujoco.MjSpec, overrides: ArmOverrides, where: str = "
             k = int(np.argmax(axis))
             inertia = np.asarray(rotor.inertia, dtype=float)
             rotor.inertia = inertia * (values["rotor_inertia"][i - 1] / inertia[k])
+        for key, joint in (("link_friction", f"link{i}"), ("rotor_friction", f"rotor{i}")):
+            if values[key] is not None:
+                spec.joint(joint).frictionloss = values[key][i - 1]
+        if values["actuator_lag"] is not None:
+            act = spec.actuator(f"motor{i}")
+            lag = values["actuator_lag"][i - 1]
+            if lag > 0:
+                act.dyntype = mujoco.mjtDyn.mjDYN_FILTER
+                act.dynprm[0] = lag
+            else:
+                act.dyntype = mujoco.mjtDyn.mjDYN_NONE
         if values["torque_limit"] is not None:
             act = spec.actuator(f"motor{i}")
             lim = values["torque_limit"][i - 1]
             act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
             act.ctrlrange = [-lim, lim]
+    if any(values[k] is not None and max(values[k]) > 0 for k in ("link_friction", "rotor_friction")):
+        # Hard dry friction: the no-slip solver keeps a joint at rest below its frictionloss (MuJoCo's
+        # soft friction constraint alone lets it creep, ~0.4 mrad/s on the single link).
+        spec.option.noslip_iterations = max(spec.option.noslip_iterations, 10)
     if overrides.gravity is not None:
         spec.option.gravity = [0.0, 0.0, -overrides.gravity]
     if overrides.payload:
@@ -577,6 +605,10 @@ def _read_params(arm: ArmModel) -> dict:
         "rotor_inertia": M[arm.phi_dof, arm.phi_dof].tolist(),
         "rotor_damping": m.dof_damping[arm.phi_dof].tolist(),
         "torque_limit": arm.torque_limit.tolist(),
+        "link_friction": m.dof_frictionloss[arm.theta_dof].tolist(),
+        "rotor_friction": m.dof_frictionloss[arm.phi_dof].tolist(),
+        "actuator_lag": [float(m.actuator_dynprm[a, 0]) if m.actuator_dyntype[a] != mujoco.mjtDyn.mjDYN_NONE
+                         else 0.0 for a in arm.actuators],
         "gravity": float(np.linalg.norm(m.opt.gravity)),
         "payload": float(m.body_mass[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "payload")])
         if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "payload") >= 0 else 0.0,

@@ -120,6 +120,10 @@ def _worker_init(parent_pid: int) -> None:
     # One thread per worker: the cores are the pool's, not BLAS's.
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
+    # The parent handles the user's Ctrl-C and stops the workers (SIGTERM ends one quietly); a
+    # worker must not raise the parent's KeyboardInterrupt handler inherited through fork.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     _set_parent_death_signal()
     if os.getppid() != parent_pid and not _alive(parent_pid):
         os._exit(1)               # the parent died before the signal was armed

@@ -22,6 +22,7 @@ import numpy as np
 
 from .arm import ArmModel, load_arm
 from .controllers.base import Context, Controller, make_controller
+from .disturbance import draw_disturbances
 from .errors import FlexbenchError, describe, reraise_interrupt
 from .identify import IdentificationResult, identify
 from .metrics import episode_metrics
@@ -31,7 +32,7 @@ from .reference import sample_reference
 from .scenario import ControllerSpec, Scenario
 
 __all__ = ["Episode", "ScenarioRuntime", "run_episode", "runtime_for", "plant_arm", "clear_caches",
-           "DEFAULT_EPISODE_TIMEOUT"]
+           "episode_streams", "DEFAULT_EPISODE_TIMEOUT"]
 
 #: Default wall-clock limit of one episode (s): generous (a 5 s episode of the built-in controllers
 #: takes well under 5 s); a controller slower than that is reported with status ``timeout``.
@@ -131,7 +132,8 @@ def runtime_for(scenario: Scenario) -> ScenarioRuntime:
     rt = _RUNTIMES.get(key)
     if rt is None:
         arm = plant_arm(scenario)
-        plant = Plant(arm, scenario.measurement, scenario.control_period, scenario.delay, scenario.theta_bound)
+        plant = Plant(arm, scenario.measurement, scenario.control_period, scenario.delay, scenario.theta_bound,
+                      scenario.measurement_delay)
         nominal = NominalModel(load_arm(scenario.model, scenario.assumed))
         times = np.arange(scenario.n_steps) * plant.dt
         ref = sample_reference(scenario.reference, times, arm.n)
@@ -143,9 +145,11 @@ def runtime_for(scenario: Scenario) -> ScenarioRuntime:
     return rt
 
 
-def _rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
-    noise_ss, ctrl_ss = np.random.SeedSequence(seed).spawn(2)
-    return np.random.default_rng(noise_ss), np.random.default_rng(ctrl_ss)
+def episode_streams(seed: int) -> tuple[np.random.Generator, ...]:
+    """The episode's random streams, from its seed: measurement noise, the controller's generator,
+    torque noise and pushes (numpy SeedSequence children 0..3: adding a stream never changes the
+    others, so results of scenarios without disturbances stay what they were)."""
+    return tuple(np.random.default_rng(ss) for ss in np.random.SeedSequence(seed).spawn(4))
 
 
 def run_episode(scenario: Scenario, controller: ControllerSpec | str | Controller, seed: int,
@@ -181,9 +185,10 @@ def run_episode(scenario: Scenario, controller: ControllerSpec | str | Controlle
             except BaseException as exc:  # noqa: BLE001  (a plug-in's constructor may do anything)
                 reraise_interrupt(exc)
                 return _failed(rt, name, seed, f"controller construction failed: {_describe(exc)}", start)
-        noise_rng, ctrl_rng = _rngs(seed)
+        noise_rng, ctrl_rng, torque_rng, push_rng = episode_streams(seed)
         N = len(rt.times)
         noise = plant.draw_noise(noise_rng, N)
+        W, P = draw_disturbances(scenario.disturbance, torque_rng, push_rng, N, arm.n, plant.dt)
         plant.reset(rt.ref[0, 0])
         context = Context(nominal=rt.nominal, dt=plant.dt, layout=plant.layout, n_joints=arm.n, rng=ctrl_rng,
                           n_steps=N, ref0=np.array(rt.ref[0]), identify=lambda: rt.identification().shaping)
@@ -193,7 +198,8 @@ def run_episode(scenario: Scenario, controller: ControllerSpec | str | Controlle
             reraise_interrupt(exc)
             status = "timeout" if isinstance(exc, EpisodeTimeout) else "error"
             return _failed(rt, name, seed, f"controller reset failed: {_describe(exc)}", start, status)
-        run = plant.run(ctrl.step, rt.times, rt.ref, noise, ctrl.telemetry, deadline_ns=deadline)
+        run = plant.run(ctrl.step, rt.times, rt.ref, noise, ctrl.telemetry, deadline_ns=deadline,
+                        torque_noise=W, pushes=P)
     m = run.n_samples
     t = rt.times[:m]
     theta = run.qpos[:, arm.theta_qpos]

@@ -1,13 +1,23 @@
 """The true arm: owns the MuJoCo state, holds the torque over each control period, measures with noise.
 
-Only this module touches the plant's ``MjData``. :meth:`Plant.run` is the sampled-data loop: at each
-control instant ``t_k = k * dt`` it records the state, forms the measurement
-``y_k = C x_k + v_k`` (channels of :mod:`flexbench.measurement`, Gaussian ``v_k`` drawn in advance
-from a seeded Generator), asks the policy for a torque, and integrates the physics over one control
-period with that torque held (zero-order hold; with ``delay = 1`` the torque computed at ``t_k`` is
-applied at ``t_{k+1}``). Saturation is the actuator's ``ctrlrange``. The loop stops with status
-``diverged`` on a non-finite state, ``|theta| > theta_bound`` or a MuJoCo instability warning, and with
-``error`` when the policy raises or returns a wrong shape or a non-finite torque.
+Only this module (and :mod:`flexbench.batch` for batches) touches the plant's ``MjData``.
+:meth:`Plant.run` is the sampled-data loop. At each control instant ``t_k = k dt`` it
+
+1. records the state ``x_k = [qpos, qvel]`` (and the actuator state, when the motor has a lag);
+2. forms the measurement ``y_k = Q(C x_{k - d_m} + v_k)``: the channels of
+   :mod:`flexbench.measurement`, read ``d_m = measurement_delay`` periods late (the initial state
+   before the start), Gaussian noise ``v_k`` drawn in advance, and the encoders' quantization ``Q``;
+3. asks the policy for a torque ``u_k``;
+4. integrates the physics over one period with ``u_{k - d_a} + w_k`` held on the motors
+   (zero-order hold; ``d_a = delay`` periods of actuation delay, the torque that holds the start pose
+   before the first command acts; torque noise ``w_k``) and the pushes ``p_k`` on the links.
+
+Saturation is the actuator's ``ctrlrange``; a motor lag and dry friction are in the model
+(:class:`flexbench.arm.ArmOverrides`). The loop stops with status ``diverged`` on a non-finite state,
+``|theta| > theta_bound`` or ``|qvel| >`` :data:`QVEL_BOUND`, with ``error`` when the policy raises
+anything (``SystemExit`` and a ``KeyboardInterrupt`` of its own included; the user's interrupt,
+:mod:`flexbench.interrupts`, still stops the run) or returns a wrong shape or a non-finite torque, and
+with ``timeout`` past the wall-clock deadline.
 """
 
 from __future__ import annotations
@@ -21,14 +31,14 @@ import numpy as np
 from . import interrupts
 from .arm import ArmModel, fast_index
 from .errors import ScenarioError, describe
-from .measurement import MeasurementSpec
+from .measurement import MeasurementSpec, quantize
 
-__all__ = ["Plant", "PlantRun", "measurement_matrix", "EpisodeTimeout"]
+__all__ = ["Plant", "PlantRun", "measurement_matrix", "EpisodeTimeout", "QVEL_BOUND", "divergence"]
 
 # Divergence and torque checks run once per block of control steps, vectorised over the block.
 _BLOCK = 256
-_BAD_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
-                 mujoco.mjtWarning.mjWARN_BADQVEL)
+#: |qvel| beyond this (rad/s) is divergence (a numerical blow-up, long before it is non-finite).
+QVEL_BOUND = 1e6
 
 
 @dataclass
@@ -48,7 +58,8 @@ class PlantRun:
     tau_cmd : ndarray, shape (n_samples, n)
         Torque returned by the policy at each instant (N m).
     tau : ndarray, shape (n_samples, n)
-        Torque applied over the period that starts at each instant, after delay and saturation (N m).
+        Torque the motors apply at the start of each period: the delayed command plus torque noise,
+        saturated, through the motor's lag if it has one (N m).
     y : ndarray, shape (n_samples, n_y)
         The measurement given to the policy.
     compute_ns : ndarray of int64, shape (n_samples,)
@@ -79,25 +90,28 @@ class Plant:
     arm : ArmModel
         The arm compiled with the true parameters.
     measurement : MeasurementSpec
-        Measured channels and their noise.
+        Measured channels, their noise and quantization.
     control_period : float
         Control period dt (s); must be a whole multiple of the model's timestep.
     delay : int
-        Computation delay in control periods (0 or 1).
+        Actuation delay in control periods (>= 0).
     theta_bound : float
         ``|theta_i|`` beyond this (rad) counts as divergence.
+    measurement_delay : int
+        Measurement delay in control periods (>= 0).
     """
 
     def __init__(self, arm: ArmModel, measurement: MeasurementSpec, control_period: float,
-                 delay: int = 0, theta_bound: float = 20.0) -> None:
+                 delay: int = 0, theta_bound: float = 20.0, measurement_delay: int = 0) -> None:
         m = arm.model
         ratio = control_period / m.opt.timestep
         n_sub = int(round(ratio))
         if n_sub < 1 or abs(ratio - n_sub) > 1e-9 * max(1.0, ratio):
             raise ScenarioError(f"control_period = {control_period!r} s is not a whole multiple of the "
                                 f"physics timestep {m.opt.timestep!r} s")
-        if delay not in (0, 1):
-            raise ScenarioError(f"delay = {delay!r}: allowed: 0 or 1 control period")
+        for key, v in (("delay", delay), ("measurement_delay", measurement_delay)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ScenarioError(f"{key} = {v!r}: must be a whole number of control periods >= 0")
         if not theta_bound > 0:
             raise ScenarioError(f"theta_bound = {theta_bound!r}: must be > 0")
         self.arm = arm
@@ -107,6 +121,7 @@ class Plant:
         self.dt = n_sub * m.opt.timestep
         self.n_sub = n_sub
         self.delay = delay
+        self.measurement_delay = measurement_delay
         self.theta_bound = float(theta_bound)
         self.measurement = measurement
         self.layout = measurement.layout(arm.n)
@@ -115,8 +130,11 @@ class Plant:
         self._C = measurement_matrix(arm, measurement.channels)
         rows_select = np.all((self._C == 0) | (self._C == 1), axis=1) & (np.count_nonzero(self._C, axis=1) == 1)
         self._y_index = np.argmax(self._C, axis=1) if rows_select.all() else None
+        self._quant = measurement.quantization(arm.n)
         self._std = self.layout.std_vector
         self._hold = np.zeros(arm.n)
+        # With a motor lag the applied torque is the actuator's state, not the command.
+        self._act = arm.actuators if m.na else None
 
     # -- state -------------------------------------------------------------------------------
 
@@ -124,7 +142,8 @@ class Plant:
         """Put the arm at rest in static equilibrium with the links at ``theta0`` (rad), shape (n,).
 
         The motors sit at ``phi0 = theta0 + K^-1 G(theta0)`` so that the springs carry gravity, and
-        the torque that holds this pose (applied before the first delayed command) is ``G(theta0)``.
+        the torque that holds this pose (applied before the first delayed command, and the motors'
+        state when they lag) is ``G(theta0)``.
         """
         m, d, arm = self.model, self.data, self.arm
         mujoco.mj_resetData(m, d)
@@ -137,12 +156,20 @@ class Plant:
         g = d.qfrc_inverse[arm.theta_dof].copy()   # link-side torque that holds theta0 at rest
         d.qpos[arm.phi_qpos] = theta0 + g / arm.stiffness
         d.qacc[:] = 0.0
+        if m.na:
+            d.act[m.actuator_actadr[arm.actuators]] = g
         mujoco.mj_forward(m, d)
         self._hold = g
 
     def draw_noise(self, rng: np.random.Generator, n_steps: int) -> np.ndarray:
         """Measurement noise for ``n_steps`` control instants, shape (n_steps, n_y)."""
         return rng.standard_normal((n_steps, self._std.size)) * self._std
+
+    def sense(self, X: np.ndarray, noise: np.ndarray) -> np.ndarray:
+        """What the sensors read from the states ``X`` (rows ``[qpos, qvel]``, shape (m, nq + nv)) with
+        the noise ``noise`` (m, n_y): ``Q(C x + v)``, the delay not included, shape (m, n_y)."""
+        y = X @ self._C.T + noise
+        return y if self._quant is None else quantize(y, self._quant)
 
     # -- open-loop experiments ---------------------------------------------------------------
 
@@ -160,7 +187,7 @@ class Plant:
         Returns
         -------
         y : ndarray, shape (n_steps, n_y)
-            The measurement at the start of each period.
+            The measurement at the start of each period (delayed and quantized as in closed loop).
         """
         m, d, arm = self.model, self.data, self.arm
         N = len(motor_torque)
@@ -175,11 +202,14 @@ class Plant:
                 applied[th] = link_torque[k]
                 mujoco.mj_step(m, d, self.n_sub)
         applied[:] = 0.0
-        return X @ self._C.T + noise
+        dm = self.measurement_delay
+        if dm:
+            X = np.concatenate([np.repeat(X[:1], dm, axis=0), X[:N - dm]])[:N]
+        return self.sense(X, noise)
 
     def measure(self) -> np.ndarray:
         """The measurement of the current state without noise, shape (n_y,)."""
-        return self._C @ np.r_[self.data.qpos, self.data.qvel]
+        return self.sense(np.r_[self.data.qpos, self.data.qvel][None], np.zeros((1, self._std.size)))[0]
 
     @property
     def hold_torque(self) -> np.ndarray:
@@ -189,7 +219,8 @@ class Plant:
     # -- the sampled-data loop ---------------------------------------------------------------
 
     def run(self, policy, times: np.ndarray, ref: np.ndarray, noise: np.ndarray,
-            telemetry: np.ndarray | None = None, deadline_ns: int | None = None) -> PlantRun:
+            telemetry: np.ndarray | None = None, deadline_ns: int | None = None,
+            torque_noise: np.ndarray | None = None, pushes: np.ndarray | None = None) -> PlantRun:
         """Run the closed loop from the current state.
 
         Parameters
@@ -205,26 +236,40 @@ class Plant:
             The policy's telemetry buffer, copied after every call.
         deadline_ns : int or None
             ``time.perf_counter_ns()`` value past which the run ends with status ``timeout``.
+        torque_noise, pushes : ndarray or None, shape (n_steps, n)
+            Torque noise on the motors and external torques on the links per period (N m).
         """
         m, d = self.model, self.data
         n, nq, nv = self.n, m.nq, m.nv
         N = len(times)
-        X = np.empty((N + 1, nq + nv))
-        U = np.zeros((N, n))
+        dm, da = self.measurement_delay, self.delay
+        # States with dm leading copies of the initial one (what the late sensors read before t = 0),
+        # commands with da leading rows of the hold torque (what acts before the first command).
+        Xf = np.empty((N + 1 + dm, nq + nv))
+        Xf[:dm + 1, :nq] = d.qpos
+        Xf[:dm + 1, nq:] = d.qvel
+        X = Xf[dm:]
+        Uf = np.empty((N + da, n))
+        Uf[:da] = self._hold
+        U = Uf[da:]
         T = np.zeros(N, dtype=np.int64)
         TEL = None if telemetry is None else np.zeros((N, telemetry.size))
-        qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
+        ACT = None if self._act is None else np.zeros((N, n))
+        qpos, qvel, ctrl, act = d.qpos, d.qvel, d.ctrl, d.act
         iy = None if self._y_index is None else fast_index(self._y_index)
-        C = self._C
-        shape, delay, n_sub = (n,), self.delay, self.n_sub
+        C, quant = self._C, self._quant
+        shape, n_sub = (n,), self.n_sub
         step, clock = mujoco.mj_step, time.perf_counter_ns
         # Python lists of row views and floats: indexing them is several times cheaper than numpy's.
-        X_rows, U_rows, noise_rows, ref_rows = list(X), list(U), list(noise), list(ref)
+        X_rows, Xs_rows, U_rows, Uf_rows = list(X), list(Xf), list(U), list(Uf)
+        noise_rows, ref_rows = list(noise), list(ref)
         tel_rows = None if TEL is None else list(TEL)
+        act_rows = None if ACT is None else list(ACT)
+        W_rows = None if torque_noise is None else list(torque_noise)
+        P_rows = None if pushes is None else list(pushes)
+        link_frc, th = d.qfrc_applied, self.arm.theta_dof
         t_list = times.tolist()
         T_list = [0] * N        # controller wall time per step (ns), into T at the end
-        previous = self._hold   # what the actuators apply before the first (delayed) command
-        warn0 = self._warning_count()
         ctrl[:] = self._hold
         status, message, k_end = "ok", "", N
         k0 = 0
@@ -237,7 +282,12 @@ class Plant:
                         xk = X_rows[k]
                         xk[:nq] = qpos
                         xk[nq:] = qvel
-                        y = (xk[iy] if iy is not None else C @ xk) + noise_rows[k]
+                        xs = Xs_rows[k]                      # the state the sensors read (late by dm)
+                        y = (xs[iy] if iy is not None else C @ xs) + noise_rows[k]
+                        if quant is not None:
+                            y = quantize(y, quant)
+                        if act_rows is not None:
+                            act_rows[k][:] = act
                         t0 = clock()
                         if t0 > deadline:
                             raise EpisodeTimeout
@@ -245,19 +295,17 @@ class Plant:
                         T_list[k] = clock() - t0
                         if u.shape != shape:      # not an ndarray: AttributeError, reported below
                             raise _BadOutput(f"controller returned a torque of shape {u.shape}, expected {shape}")
-                        uk = U_rows[k]
-                        uk[:] = u
+                        U_rows[k][:] = u
                         if tel_rows is not None:
                             tel_rows[k][:] = telemetry
-                        if delay:                 # this period runs on the previous command
-                            ctrl[:] = previous
-                            previous = uk
-                        else:
-                            ctrl[:] = uk
+                        # this period runs on the command of da periods ago (u itself when da = 0)
+                        ctrl[:] = Uf_rows[k] if W_rows is None else Uf_rows[k] + W_rows[k]
+                        if P_rows is not None:
+                            link_frc[th] = P_rows[k]
                         step(m, d, n_sub)
                     X[k1, :nq] = qpos
                     X[k1, nq:] = qvel
-                    bad = self._check_block(X, U, k0, k1, warn0, times)
+                    bad = self._check_block(X, U, k0, k1, times)
                     if bad is not None:
                         status, message, k_end = bad
                         break
@@ -266,7 +314,7 @@ class Plant:
                 if isinstance(exc, KeyboardInterrupt) and interrupts.requested():
                     raise                     # the user's Ctrl-C / SIGTERM: stop the run
                 k = locals().get("k", k0)  # X[k] was recorded before the failing call
-                bad = self._check_block(X, U, k0, k, warn0, times)
+                bad = self._check_block(X, U, k0, k, times)
                 if bad is not None:
                     status, message, k_end = bad
                 elif isinstance(exc, EpisodeTimeout):
@@ -281,58 +329,75 @@ class Plant:
                     else:
                         text = describe(exc)
                     status, message, k_end = "error", f"controller failed at t = {times[k]:.4f} s: {text}", k
+            finally:
+                link_frc[:] = 0.0
         if status == "diverged" and caught.messages:
             message += f" (MuJoCo: {' '.join(caught.messages[0].split())})"
-        X = X[:k_end]
-        U = U[:k_end]
         T[:] = T_list
-        applied = self._applied(U)
+        ys = Xf[:k_end]                                   # what the sensors read at each instant
+        y = self.sense(ys, noise[:k_end])
+        applied = self._applied(Uf[:k_end], None if torque_noise is None else torque_noise[:k_end],
+                                None if ACT is None else ACT[:k_end])
         t_end = float(times[k_end - 1] + self.dt) if k_end else 0.0
         if status != "ok" and k_end < N:
             t_end = float(times[k_end])
+        X = X[:k_end]
         return PlantRun(
             status=status, message=message, n_samples=k_end, qpos=X[:, :nq].copy(), qvel=X[:, nq:].copy(),
-            tau_cmd=U, tau=applied, y=X @ C.T + noise[:k_end], compute_ns=T[:k_end],
+            tau_cmd=U[:k_end].copy(), tau=applied, y=y, compute_ns=T[:k_end],
             telemetry=None if TEL is None else TEL[:k_end], t_end=t_end,
         )
 
-    def _warning_count(self) -> int:
-        return sum(int(self.data.warning[w].number) for w in _BAD_WARNINGS)
-
-    def _applied(self, U: np.ndarray) -> np.ndarray:
-        """The torque the actuators applied: delayed by ``delay`` periods and clipped to ctrlrange."""
-        applied = U.copy()
-        if self.delay and len(U):
-            applied[1:] = U[:-1]
-            applied[0] = self._hold
-        m, act = self.model, self.arm.actuators
-        limited = m.actuator_ctrllimited[act].astype(bool)
-        lo = np.where(limited, m.actuator_ctrlrange[act, 0], -np.inf)
-        hi = np.where(limited, m.actuator_ctrlrange[act, 1], np.inf)
+    def _applied(self, commands: np.ndarray, torque_noise: np.ndarray | None, act: np.ndarray | None) -> np.ndarray:
+        """The torque the motors apply at the start of each period: the lagging actuators' state,
+        else the command that acts (``commands``: rows of the delayed command) plus the torque noise,
+        clipped to ctrlrange."""
+        if act is not None:
+            return act.copy()
+        applied = commands.copy() if torque_noise is None else commands + torque_noise
+        m, a = self.model, self.arm.actuators
+        limited = m.actuator_ctrllimited[a].astype(bool)
+        lo = np.where(limited, m.actuator_ctrlrange[a, 0], -np.inf)
+        hi = np.where(limited, m.actuator_ctrlrange[a, 1], np.inf)
         return np.clip(applied, lo, hi)
 
-    def _check_block(self, X: np.ndarray, U: np.ndarray, k0: int, k1: int, warn0: int,
-                     times: np.ndarray):
+    def _check_block(self, X: np.ndarray, U: np.ndarray, k0: int, k1: int, times: np.ndarray):
         """First torque error or divergence among the steps k0..k1-1, or None."""
         if k1 <= k0:
             return None
-        finite_u = np.isfinite(U[k0:k1]).all(axis=1)
-        k_u = k0 + int(np.argmin(finite_u)) if not finite_u.all() else None
-        states = X[k0 + 1:k1 + 1]
-        th = self.arm.theta_qpos
-        with np.errstate(invalid="ignore"):
-            ok = np.isfinite(states).all(axis=1) & (np.abs(states[:, th]) <= self.theta_bound).all(axis=1)
-        k_x = k0 + 1 + int(np.argmin(ok)) if not ok.all() else None
-        at = lambda k: k * self.dt + times[0]  # noqa: E731
-        if k_u is not None and (k_x is None or k_u < k_x):
-            return ("error", f"controller returned a non-finite torque at t = {at(k_u):.4f} s", k_u)
-        if k_x is not None:
-            what = ("non-finite state" if not np.isfinite(X[k_x]).all()
-                    else f"|theta| > theta_bound = {self.theta_bound:g} rad")
-            return ("diverged", f"plant diverged at t = {at(k_x):.4f} s: {what}", k_x)
-        if self._warning_count() > warn0:
-            return ("diverged", f"plant diverged before t = {at(k1):.4f} s: MuJoCo instability warning", k0)
-        return None
+        return divergence(X[k0:k1 + 1], U[k0:k1], k0, self.arm.theta_qpos, m_nq=self.model.nq,
+                          theta_bound=self.theta_bound, dt=self.dt, t0=float(times[0]))
+
+
+def divergence(X: np.ndarray, U: np.ndarray, k0: int, theta_qpos: np.ndarray, *, m_nq: int, theta_bound: float,
+               dt: float, t0: float):
+    """The first failure in a block of one episode's steps, shared by the per-episode and the batched
+    loops (so that both end an episode alike): ``(status, message, k)`` or None.
+
+    Parameters
+    ----------
+    X : ndarray, shape (m + 1, nq + nv)
+        States at the block's instants k0..k0+m (the first one known good).
+    U : ndarray, shape (m, n)
+        Commands at k0..k0+m-1.
+    """
+    finite_u = np.isfinite(U).all(axis=1)
+    k_u = k0 + int(np.argmin(finite_u)) if not finite_u.all() else None
+    states = X[1:]
+    with np.errstate(invalid="ignore"):
+        ok = (np.isfinite(states).all(axis=1) & (np.abs(states[:, theta_qpos]) <= theta_bound).all(axis=1)
+              & (np.abs(states[:, m_nq:]) <= QVEL_BOUND).all(axis=1))
+    k_x = k0 + 1 + int(np.argmin(ok)) if not ok.all() else None
+    at = lambda k: k * dt + t0  # noqa: E731
+    if k_u is not None and (k_x is None or k_u < k_x):
+        return ("error", f"controller returned a non-finite torque at t = {at(k_u):.4f} s", k_u)
+    if k_x is not None:
+        row = X[k_x - k0]
+        what = ("non-finite state" if not np.isfinite(row).all()
+                else f"|theta| > theta_bound = {theta_bound:g} rad" if np.abs(row[theta_qpos]).max() > theta_bound
+                else f"|qvel| > {QVEL_BOUND:g} rad/s")
+        return ("diverged", f"plant diverged at t = {at(k_x):.4f} s: {what}", k_x)
+    return None
 
 
 def measurement_matrix(arm: ArmModel, channels: tuple[str, ...]) -> np.ndarray:

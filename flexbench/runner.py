@@ -162,6 +162,12 @@ def scenario_columns(scenario: Scenario, keys: list[str]) -> dict[str, Any]:
     cols["control_period"] = scenario.control_period
     cols["timestep"] = rt.plant_arm.model.opt.timestep
     cols["delay"] = scenario.delay
+    cols["measurement_delay"] = scenario.measurement_delay
+    cols["counts_per_rev"] = format_value(scenario.measurement.counts_per_rev)
+    dist = scenario.disturbance
+    cols["torque_noise"] = dist.torque_noise
+    cols["pushes"] = dist.pushes
+    cols["push_torque"] = dist.push_torque
     return cols
 
 

@@ -14,7 +14,9 @@ A suite file::
     duration = 5.0                      # s
     control_period = 0.001              # s, a whole multiple of the model's timestep
     timestep = 0.001                    # s, physics step (default: the model's)
-    delay = 0                           # computation delay in control periods (0 or 1)
+    delay = 0                           # actuation delay in control periods (whole, >= 0)
+    measurement_delay = 0               # measurement delay in control periods (whole, >= 0)
+    disturbance = { torque_noise = 0.0, pushes = 0, push_torque = 0.0, push_width = 0.05 }
     theta_bound = 20.0                  # rad, |theta| beyond it is divergence
     plant = { eps = 0.01 }              # true parameters (flexbench.arm.ArmOverrides keys)
     nominal = { eps = 0.015 }           # assumed parameters, over the true ones (mismatch is explicit)
@@ -53,9 +55,10 @@ from typing import Any
 import numpy as np
 
 from ._data import data_dir
-from .arm import OVERRIDE_KEYS, ArmOverrides, load_arm
+from .arm import OVERRIDE_KEYS, TRUTH_ONLY, ArmOverrides, load_arm
 from .config import from_mapping
 from .errors import FlexbenchError, ScenarioError, describe, reraise_interrupt
+from .disturbance import DisturbanceSpec
 from .identify import IdentificationSpec
 from .measurement import MeasurementSpec
 from .reference import Reference, ReferenceSpec, reference_from_mapping
@@ -64,8 +67,9 @@ __all__ = ["Scenario", "ControllerSpec", "Suite", "load_suite", "builtin_suites"
            "SCENARIO_KEYS", "SUITE_KEYS", "check_name", "MAX_CONTROL_STEPS", "MAX_PHYSICS_STEPS",
            "MAX_EPISODE_BYTES"]
 
-SCENARIO_KEYS = ("name", "model", "duration", "control_period", "timestep", "delay", "theta_bound",
-                 "plant", "nominal", "reference", "measurement", "identification", "family")
+SCENARIO_KEYS = ("name", "model", "duration", "control_period", "timestep", "delay", "measurement_delay",
+                 "theta_bound", "plant", "nominal", "reference", "measurement", "identification", "disturbance",
+                 "family")
 SUITE_KEYS = ("name", "description", "seed", "seeds", "controllers", "report", "defaults", "params",
               "variants", "sweep", "scenario", "episode_timeout")
 
@@ -91,10 +95,16 @@ def check_name(value: Any, what: str) -> str:
 REPORTS = ("generic", "paper", "paper-sweep")
 #: Sweep axes that are not a scenario key: the assumed / true ratio of eps, the true / assumed
 #: ratios of link mass and length, and the relative change of the true payload from the assumed one.
+#: Besides these, ``true_ratio.<key>`` for any key of :data:`RATIO_KEYS`: the true value is the
+#: assumed one times the axis value, the assumed one staying what it was (the model's, the plant's
+#: or the nominal table's).
 DERIVED_AXES = ("eps_ratio", "mass_ratio", "length_ratio", "payload_change")
-_TOP_AXES = ("duration", "control_period", "timestep", "delay", "theta_bound")
+RATIO_KEYS = ("eps", "link_mass", "link_length", "link_damping", "rotor_inertia", "rotor_damping", "gravity",
+              "payload")
+_TOP_AXES = ("duration", "control_period", "timestep", "delay", "measurement_delay", "theta_bound")
 _TABLE_AXES = {"plant": OVERRIDE_KEYS, "nominal": OVERRIDE_KEYS,
-               "measurement": ("noise_std",),
+               "measurement": ("noise_std", "counts_per_rev"),
+               "disturbance": ("torque_noise", "pushes", "push_torque", "push_width"),
                "reference": ("d", "t_m", "theta0", "kind", "t_start", "dwell", "shape", "amplitude", "frequency",
                              "phase", "ramp", "f0", "f1", "t_sweep", "smoothing")}
 
@@ -123,7 +133,12 @@ class Scenario:
     timestep : float or None
         Physics timestep (s); None keeps the model's.
     delay : int
-        Computation delay in control periods (0 or 1).
+        Actuation delay in control periods (>= 0): the torque computed at t_k acts from t_{k+delay}.
+    measurement_delay : int
+        Measurement delay in control periods (>= 0): y_k is the sensors' reading of the state at
+        t_{k - measurement_delay} (the initial state before the episode starts).
+    disturbance : DisturbanceSpec
+        Torque noise and random pushes on the real arm (:mod:`flexbench.disturbance`).
     theta_bound : float
         Divergence bound on |theta| (rad).
     identification : IdentificationSpec
@@ -144,6 +159,8 @@ class Scenario:
     control_period: float = 1e-3
     timestep: float | None = None
     delay: int = 0
+    measurement_delay: int = 0
+    disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
     theta_bound: float = 20.0
     identification: IdentificationSpec = field(default_factory=IdentificationSpec)
     axes: tuple[tuple[str, Any], ...] = ()
@@ -157,8 +174,10 @@ class Scenario:
             raise ScenarioError(f"control_period = {self.control_period!r}: must be > 0")
         if self.timestep is not None and not (math.isfinite(self.timestep) and self.timestep > 0):
             raise ScenarioError(f"timestep = {self.timestep!r}: must be > 0")
-        if self.delay not in (0, 1):
-            raise ScenarioError(f"delay = {self.delay!r}: allowed: 0 or 1")
+        for key in ("delay", "measurement_delay"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 100_000:
+                raise ScenarioError(f"{key} = {v!r}: must be a whole number of control periods from 0 to 100000")
         if not (math.isfinite(self.theta_bound) and self.theta_bound > 0):
             raise ScenarioError(f"theta_bound = {self.theta_bound!r}: must be > 0")
         if self.duration < self.control_period:
@@ -170,8 +189,10 @@ class Scenario:
 
     @property
     def assumed(self) -> ArmOverrides:
-        """The controller's parameter overrides: the true ones with the nominal ones on top."""
-        return self.plant.merged(self.nominal)
+        """The controller's parameter overrides: the true ones with the nominal ones on top, but not
+        the real arm's non-idealities (friction, actuator lag) unless ``nominal`` names them."""
+        truth = {k: None for k in TRUTH_ONLY}
+        return dataclasses.replace(self.plant, **truth).merged(self.nominal)
 
     @property
     def n_steps(self) -> int:
@@ -281,7 +302,8 @@ def scenario_from_dict(d: dict) -> Scenario:
         reference=reference_from_mapping(d["reference"]),
         measurement=MeasurementSpec(**{k: tup(v) for k, v in d["measurement"].items()}),
         duration=d["duration"], control_period=d["control_period"], timestep=d["timestep"],
-        delay=d["delay"], theta_bound=d["theta_bound"],
+        delay=d["delay"], measurement_delay=d.get("measurement_delay", 0), theta_bound=d["theta_bound"],
+        disturbance=DisturbanceSpec(**d.get("disturbance", {})),
         identification=IdentificationSpec(**d["identification"]),
         axes=tuple(tuple(a) for a in d.get("axes", ())), family=str(d.get("family", "")),
     )
@@ -361,7 +383,7 @@ def _build_scenario(raw: dict, where: str, base: Path) -> Scenario:
                 raise ScenarioError(f"model = {raw['model']!r}: must be a model name or path")
             kw["model"] = raw["model"]   # an .xml path is already resolved against the suite file
         for key, typ in (("duration", float), ("control_period", float), ("timestep", float),
-                         ("theta_bound", float), ("delay", int)):
+                         ("theta_bound", float), ("delay", int), ("measurement_delay", int)):
             if key in raw:
                 v = raw[key]
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or (typ is int and not isinstance(v, int)):
@@ -380,6 +402,7 @@ def _build_scenario(raw: dict, where: str, base: Path) -> Scenario:
         kw["measurement"] = from_mapping(MeasurementSpec, _sub(raw, "measurement"), "measurement")
         ident = dict(_sub(raw, "identification"))
         kw["identification"] = from_mapping(IdentificationSpec, ident, "identification")
+        kw["disturbance"] = from_mapping(DisturbanceSpec, _sub(raw, "disturbance"), "disturbance")
         if "family" in raw:
             kw["family"] = check_name(raw["family"], "family")
         return Scenario(**kw)
@@ -491,7 +514,8 @@ def _check_integrator(plant, timestep: float, s: Scenario) -> None:
 def _sweep_axes(table: Any, where: str) -> list[tuple[str, list]]:
     if not isinstance(table, dict):
         raise ScenarioError(f"{where}: [sweep] must be a table of axis = [values]")
-    allowed = list(_TOP_AXES) + [f"{t}.{k}" for t, ks in _TABLE_AXES.items() for k in ks] + list(DERIVED_AXES)
+    allowed = (list(_TOP_AXES) + [f"{t}.{k}" for t, ks in _TABLE_AXES.items() for k in ks] + list(DERIVED_AXES)
+               + [f"true_ratio.{k}" for k in RATIO_KEYS])
     axes = []
     for key, values in table.items():
         if key not in allowed:
@@ -501,7 +525,7 @@ def _sweep_axes(table: Any, where: str) -> list[tuple[str, list]]:
             raise ScenarioError(f"{where}: sweep axis {key!r} needs a non-empty list of values")
         axes.append((key, values))
     # Direct axes first, then the derived ones (which read the values the direct ones set).
-    return sorted(axes, key=lambda a: a[0] in DERIVED_AXES)
+    return sorted(axes, key=lambda a: a[0] in DERIVED_AXES or a[0].startswith("true_ratio."))
 
 
 def _points(axes: list[tuple[str, list]]) -> list[tuple[tuple[str, Any], ...]]:
@@ -511,9 +535,15 @@ def _points(axes: list[tuple[str, list]]) -> list[tuple[tuple[str, Any], ...]]:
     return points
 
 
+def _axis_label(key: str) -> str:
+    if key.startswith("true_ratio."):
+        return key.split(".", 1)[1] + "_ratio"
+    return key if key in DERIVED_AXES else key.split(".")[-1]
+
+
 def _point_name(point) -> str:
-    return ",".join(f"{k.split('.')[-1] if k not in DERIVED_AXES else k}={v:g}" if isinstance(v, float)
-                    else f"{k.split('.')[-1]}={v}" for k, v in point)
+    return ",".join(f"{_axis_label(k)}={v:g}" if isinstance(v, float) else f"{_axis_label(k)}={v}"
+                    for k, v in point)
 
 
 def _model_value(raw: dict, key: str, where: str) -> Any:
@@ -542,6 +572,13 @@ def _apply_point(raw: dict, point, where: str) -> dict:
     for key, v in point:
         if key in _TOP_AXES:
             out[key] = v
+        elif key.startswith("true_ratio."):
+            p = key.split(".", 1)[1]
+            assumed = _model_value(out, p, where)
+            if p == "payload" and not assumed:
+                raise ScenarioError(f"{where}: sweep axis {key} needs a nominal payload (nominal.payload)")
+            out["nominal"][p] = assumed
+            out["plant"][p] = _scale(assumed, v, key, where)
         elif "." in key:
             table, sub = key.split(".", 1)
             out.setdefault(table, {})

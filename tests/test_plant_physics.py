@@ -285,7 +285,8 @@ def test_control_period_whole_multiple(period, n_sub):
     assert plant.dt == pytest.approx(period, rel=1e-12)
 
 
-@pytest.mark.parametrize("kwargs", [dict(delay=2), dict(delay=-1), dict(theta_bound=0.0)])
+@pytest.mark.parametrize("kwargs", [dict(delay=1.5), dict(delay=-1), dict(theta_bound=0.0), dict(measurement_delay=-2),
+                                    dict(measurement_delay=True)])
 def test_bad_plant_arguments(kwargs):
     with pytest.raises(ScenarioError):
         Plant(load_arm("single_link"), MeasurementSpec(), 0.001, **kwargs)

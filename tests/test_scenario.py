@@ -17,6 +17,7 @@ from flexbench.identify import IdentificationSpec
 from flexbench.measurement import MeasurementSpec
 from flexbench.reference import ReferenceSpec
 from flexbench.runner import scenario_columns
+from flexbench.disturbance import DisturbanceSpec
 from flexbench.scenario import ControllerSpec, Scenario, builtin_suites, episode_seeds, load_suite
 
 DATA = Path(__file__).parent / "data"
@@ -162,7 +163,18 @@ BAD = {
                         ["channels", "'x'", "allowed", "theta", "phi"]),
     "control-period-not-multiple": (suite_text(scenarios=scen("control_period = 0.0015")), ScenarioError,
                                     ["control_period", "0.0015", "multiple", "0.001"]),
-    "delay-2": (suite_text(scenarios=scen("delay = 2")), ScenarioError, ["delay = 2", "0 or 1"]),
+    "delay-negative": (suite_text(scenarios=scen("delay = -2")), ScenarioError, ["delay = -2", "whole number"]),
+    "measurement-delay-float": (suite_text(scenarios=scen("measurement_delay = 1.5")), ScenarioError,
+                                ["measurement_delay", "integer"]),
+    "disturbance-unknown": (suite_text(scenarios=scen("disturbance = { wind = 1.0 }")), FlexbenchError,
+                            ["disturbance", "wind", "torque_noise"]),
+    "torque-noise-negative": (suite_text(scenarios=scen("disturbance = { torque_noise = -1.0 }")), FlexbenchError,
+                              ["torque_noise", ">= 0"]),
+    "counts-on-a-rate": (suite_text(scenarios=scen('measurement = { channels = ["theta", "theta_dot"], '
+                                                   "counts_per_rev = [4096, 100] }")), FlexbenchError,
+                         ["counts_per_rev", "theta_dot", "not an angle"]),
+    "true-ratio-unknown": (suite_text(scenarios=scen('sweep = { "true_ratio.torque" = [1.0] }')), ScenarioError,
+                           ["true_ratio.torque", "allowed"]),
     "duration-zero": (suite_text(scenarios=scen("duration = 0")), ScenarioError, ["duration", "0", "> 0"]),
     "duration-negative-in-defaults": (suite_text().replace("duration = 0.3", "duration = -1"), ScenarioError,
                                       ["duration", "-1", "> 0"]),
@@ -204,8 +216,8 @@ BAD = {
                          ["'plant.eps'", "list"]),
     "sweep-value-out-of-range": (suite_text(tables='[sweep]\n"plant.eps" = [0.01, -1]\n'), ScenarioError,
                                  ["eps", "-1", "> 0"]),
-    "sweep-delay-out-of-range": (suite_text(tables="[sweep]\ndelay = [0, 2]\n"), ScenarioError,
-                                 ["delay = 2", "0 or 1"]),
+    "sweep-delay-out-of-range": (suite_text(tables="[sweep]\ndelay = [0, -2]\n"), ScenarioError,
+                                 ["delay = -2", "whole number"]),
     "sweep-derived-not-a-number": (suite_text(tables='[sweep]\neps_ratio = ["a"]\n'), ScenarioError,
                                    ["eps_ratio", "'a'", "number"]),
     "payload-change-without-nominal-payload": (suite_text(tables="[sweep]\npayload_change = [0.1]\n"),
@@ -486,6 +498,8 @@ def test_scenario_hash_changes_with_every_parameter():
         "identification": IdentificationSpec(seed=1),
         "axes": (("plant.eps", 0.02),),
         "family": "noise",
+        "measurement_delay": 2,
+        "disturbance": DisturbanceSpec(torque_noise=0.1),
     }
     assert set(changes) == {f.name for f in dataclasses.fields(Scenario)}
     hashes = {BASE.hash()}
@@ -499,7 +513,7 @@ def test_scenario_hash_changes_with_every_parameter():
 
 
 def test_scenario_validates_its_values():
-    for kw in ({"duration": 0.0}, {"duration": float("nan")}, {"control_period": -1e-3}, {"delay": 2},
+    for kw in ({"duration": 0.0}, {"duration": float("nan")}, {"control_period": -1e-3}, {"delay": -1}, {"delay": 1.5}, {"measurement_delay": -1},
                {"theta_bound": 0.0}, {"timestep": 0.0}, {"duration": 1e-4}):
         with pytest.raises(ScenarioError):
             dataclasses.replace(BASE, **kw)
