@@ -1,4 +1,4 @@
-"""The ``flexbench`` command line: list, run, view, identify, report, compare.
+"""The ``flexbench`` command line: list, run, view, identify, report, leaderboard, compare.
 
 Only this module prints for the user and exits. Exit codes:
 
@@ -94,6 +94,9 @@ def _parser() -> argparse.ArgumentParser:
     i.add_argument("--out", default="results/identify", help="output directory (default: results/identify)")
     rp = sub.add_parser("report", help="regenerate report.md and figures of a run directory from its results")
     rp.add_argument("dir")
+    lb = sub.add_parser("leaderboard", help="robustness and performance score per controller of a finished run: "
+                                             "leaderboard.md, leaderboard.csv and two figures (docs/leaderboard.md)")
+    lb.add_argument("dir", help="a finished run directory whose scenarios have a family (e.g. results/leaderboard)")
     c = sub.add_parser("compare", help="change of each metric between two run directories")
     c.add_argument("dir_a", help="baseline run directory")
     c.add_argument("dir_b", help="run directory to compare against the baseline")
@@ -309,6 +312,19 @@ def _cmd_report(args) -> int:
     return 0
 
 
+def _cmd_leaderboard(args) -> int:
+    from .report.leaderboard import write_leaderboard
+    from .rundir import RunDir
+
+    with RunDir(Path(args.dir), "run", "update", option=args.dir) as rundir:
+        with rundir.track("figures"):
+            paths = write_leaderboard(rundir.path)
+        rundir.record(paths)
+    print(f"wrote {paths[0]}, {paths[1]} and " + ", ".join(str(p) for p in paths[2:] if p.suffix == ".png")
+          + " (and .svg, .pdf)")
+    return 0
+
+
 def _cmd_compare(args) -> int:
     from .compare import REGRESSION_EXIT_CODE, compare_runs, parse_metrics
 
@@ -328,7 +344,7 @@ class _Usage(FlexbenchError):
 
 
 _COMMANDS = {"list": _cmd_list, "run": _cmd_run, "view": _cmd_view, "identify": _cmd_identify,
-             "report": _cmd_report, "compare": _cmd_compare}
+             "report": _cmd_report, "leaderboard": _cmd_leaderboard, "compare": _cmd_compare}
 
 
 def main(argv: list[str] | None = None) -> int:

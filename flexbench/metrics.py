@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["METRICS", "episode_metrics", "residual_oscillation"]
+__all__ = ["METRICS", "episode_metrics", "residual_oscillation", "torque_smoothness"]
 
 #: Metric names with their units, in the order of the results columns.
 METRICS = {
@@ -22,10 +22,11 @@ METRICS = {
     "compute_us_mean": "µs",
     "compute_us_p99": "µs",
     "realtime_margin": "-",
+    "torque_smoothness": "N m",
 }
 
 _TRACKING = ("rms_error", "max_error", "max_error_after_motion", "residual_oscillation", "rms_torque",
-             "peak_torque", "rms_deflection")
+             "peak_torque", "rms_deflection", "torque_smoothness")
 
 
 def residual_oscillation(t: np.ndarray, e: np.ndarray) -> float:
@@ -43,6 +44,26 @@ def residual_oscillation(t: np.ndarray, e: np.ndarray) -> float:
     coef, *_ = np.linalg.lstsq(X, e, rcond=None)
     r = e - X @ coef
     return float(np.linalg.norm((r.max(axis=0) - r.min(axis=0)) / 2))
+
+
+def torque_smoothness(tau: np.ndarray) -> float:
+    """How much the torque jumps from one control period to the next (N m): the standard deviation
+    over time of each joint's change ``tau[k+1] - tau[k]``, Euclidean norm over joints.
+
+    The torque-smoothness criterion of the double_pendulum benchmark (dfki-ric-underactuated-lab,
+    ``get_tau_smoothness``: the std of the changes of the torque signal), which sums the joints'
+    values; here the norm over joints, as every other flexbench metric. It is per control period,
+    so it compares controllers at the same control period. Zero for a constant or linearly ramping
+    torque; white noise of std s on the torque gives s sqrt(2).
+
+    Parameters
+    ----------
+    tau : ndarray, shape (m, n)
+        Torque at each control instant (N m).
+    """
+    if len(tau) < 3:
+        return float("nan")
+    return float(np.linalg.norm(np.std(np.diff(tau, axis=0), axis=0)))
 
 
 def episode_metrics(t: np.ndarray, theta: np.ndarray, theta_d: np.ndarray, tau: np.ndarray,
@@ -86,6 +107,7 @@ def episode_metrics(t: np.ndarray, theta: np.ndarray, theta_d: np.ndarray, tau: 
         out["rms_torque"] = float(np.sqrt(np.mean(np.sum(tau**2, axis=1))))
         out["peak_torque"] = float(np.abs(tau).max())
         out["rms_deflection"] = float(np.sqrt(np.mean(np.sum(deflection**2, axis=1))))
+        out["torque_smoothness"] = torque_smoothness(tau)
     else:
         out.update({k: float("nan") for k in _TRACKING})
     if len(compute_ns):
