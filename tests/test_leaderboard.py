@@ -411,9 +411,18 @@ def test_the_leaderboard_suite_file():
         assert len(values) >= 7 and len(set(values)) == len(values), s["name"]
         fams.setdefault(s["family"], set()).add(axis)
     ratios = {f"true_ratio.{k}" for k in ("link_mass", "rotor_inertia", "link_damping", "rotor_damping", "eps",
-                                          "gravity", "payload")}
-    assert fams == {"model": ratios | {"plant.link_friction", "plant.rotor_friction"},
+                                          "gravity")}
+    assert fams == {"model": ratios | {"plant.payload"},
                     "noise": {"measurement.noise_std", "measurement.counts_per_rev"},
-                    "torque-noise": {"disturbance.torque_noise"}, "actuator": {"plant.actuator_lag"},
+                    "torque-noise": {"disturbance.torque_noise"},
+                    "actuator": {"plant.actuator_lag", "plant.rotor_friction"},
                     "delay": {"delay", "measurement_delay"}, "pushes": {"disturbance.push_torque"}}
-    assert data["defaults"]["model"] == "single_link" and data["defaults"]["plant"]["payload"] > 0
+    assert data["defaults"]["model"] == "single_link"
+    # the tip payload is unknown to the controllers: they assume none
+    assert next(s for s in scen if s["name"] == "payload")["nominal"] == {"payload": 0.0}
+    # and the built-in suite loads (every sweep point is a valid scenario)
+    from flexbench.scenario import builtin_suites, load_suite
+
+    assert "leaderboard" in builtin_suites()
+    assert len(load_suite("leaderboard").scenarios) == 1 + sum(len(next(iter(s["sweep"].values())))
+                                                               for s in scen if "sweep" in s)
