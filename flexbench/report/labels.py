@@ -28,6 +28,7 @@ METRIC_NAMES = {
     "compute_us_mean": "compute time per step (mean)",
     "compute_us_p99": "compute time per step (p99)",
     "realtime_margin": "real-time margin",
+    "torque_smoothness": r"torque smoothness std $\Delta\tau$",
 }
 
 #: Short names of the metrics for small panels (mathtext), without units.
@@ -39,6 +40,7 @@ METRIC_SHORT = {
     "rms_torque": r"RMS $\|\tau\|$",
     "peak_torque": r"peak $|\tau_i|$",
     "rms_deflection": r"RMS $\|\phi - \theta\|$",
+    "torque_smoothness": r"std $\Delta\tau$",
 }
 
 #: Pseudo-metric of the robustness figures: the percentage of episodes that diverged or failed.
