@@ -291,7 +291,12 @@ def test_csv_agrees_with_markdown_and_with_the_scores(run_copy):
                               "family_noise", "nominal_success", "nominal_rms_error", "nominal_max_error_after_motion",
                               "nominal_residual_oscillation", "nominal_peak_torque", "nominal_rms_torque",
                               "nominal_torque_smoothness"]
-    md = _md_table((run_copy / "leaderboard.md").read_text())
+    text = (run_copy / "leaderboard.md").read_text()
+    md = _md_table(text)
+    # every line of the table has as many cells as the header (a | in a metric's name is escaped)
+    block = [ln for ln in text.split("## Standings", 1)[1].split("\n\n")[1].splitlines() if ln.startswith("|")]
+    assert len({len(re.split(r"(?<!\\)\|", ln)) for ln in block}) == 1, block[0]
+    assert "peak \\|τ_i\\| (N m)" in block[0]
     assert [r["controller"] for r in table] == [m[1] for m in md]
     assert {r["controller"] for r in table} == {"pd-gravity", "inverse-dynamics-pd"}
     for r, m in zip(table, md):

@@ -174,7 +174,9 @@ def markdown_text(meta: dict, table: Sequence[Standing], families: Sequence[str]
               f"c_i / norm_i)], n = {len(PERFORMANCE)}: " + _performance_text(scale) + ".", "",
               "Sorted by robustness, ties by performance, then in the order of the suite.", ""]
     head = (["rank", "controller", "robustness", "performance"] + [f"`{f}`" for f in families]
-            + ["nominal success"] + [plain(metric_label(m, short=True)) for m in NOMINAL_METRICS])
+            + ["nominal success"]
+            # a metric's name may hold |tau_i|: escaped, or the pipe would split the cell
+            + [plain(metric_label(m, short=True)).replace("|", "\\|") for m in NOMINAL_METRICS])
     lines += ["## Standings", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for s in table:
         ok, n = s.nominal_success
