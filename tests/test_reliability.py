@@ -266,13 +266,13 @@ def test_a_second_run_into_a_locked_directory_is_refused(tmp_path, capsys):
 
 
 def test_two_concurrent_runs_never_mix(tmp_path, hostile):
-    # A holds its directory for at least 5 s (a slow controller up to its time limit); B starts meanwhile.
+    # A holds its directory for at least 12 s (a slow controller up to its time limit); B starts meanwhile.
     p = suite(tmp_path, controllers=("rigid", f"{MODULE}:Slow"), duration=5.0,
               defaults="reference = { d = 0.2, t_m = 0.5 }\n")
     q = suite(tmp_path, controllers=("rigid",), fname="q.toml", name="other")
     out = tmp_path / "out"
     a = subprocess.Popen([FLEXBENCH, "run", str(p), "--out", str(out), "--jobs", "1", "--no-recording",
-                          "--no-report", "--episode-timeout", "5"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                          "--no-report", "--episode-timeout", "12"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True)
     try:
         deadline = time.monotonic() + 60
