@@ -57,7 +57,7 @@ import numpy as np
 from ._data import data_dir
 from .arm import OVERRIDE_KEYS, TRUTH_ONLY, ArmOverrides, load_arm
 from .config import from_mapping
-from .errors import FlexbenchError, ScenarioError, describe, reraise_interrupt
+from .errors import FlexbenchError, RegistryError, ScenarioError, describe, reraise_interrupt
 from .disturbance import DisturbanceSpec
 from .identify import IdentificationSpec
 from .measurement import MeasurementSpec
@@ -290,6 +290,30 @@ class Suite:
     @property
     def n_episodes(self) -> int:
         return len(self.scenarios) * len(self.controllers) * self.seeds
+
+    @property
+    def episode_seeds(self) -> list[int]:
+        """The seeds of the suite's episodes, index ``seed_index`` = 0..seeds-1 (the ``seed`` column of
+        the results; from the suite's ``seed`` by :func:`episode_seeds`). ``run_episode(..., seed)``
+        takes one of these to re-run a row; a bare ``seed=0`` is another episode."""
+        return episode_seeds(self.seed, self.seeds)
+
+    def scenario(self, name: str) -> Scenario:
+        """The scenario called ``name``."""
+        for s in self.scenarios:
+            if s.name == name:
+                return s
+        raise ScenarioError(f"suite {self.name!r} has no scenario {name!r}; it has: "
+                            f"{', '.join(s.name for s in self.scenarios)}")
+
+    def controller(self, name: str) -> ControllerSpec:
+        """The controller spec called ``name`` (its registry name or variant label, with the suite's
+        parameters)."""
+        for c in self.controllers:
+            if c.name == name:
+                return c
+        raise ScenarioError(f"suite {self.name!r} has no controller {name!r}; it has: "
+                            f"{', '.join(c.name for c in self.controllers)}")
 
 
 def scenario_from_dict(d: dict) -> Scenario:
@@ -714,7 +738,9 @@ def load_suite(name_or_path: str, *, seed: int | None = None, controllers: list[
             # The name, the parameters and the input files they name, now, before anything runs.
             make_controller(target or c, p).check_inputs()
         except FlexbenchError as exc:
-            raise type(exc)(f"{where}: {exc}") from None
+            # an unknown name given on the command line is the command line's error, not the file's
+            src = "--controllers" if controllers is not None and not target and isinstance(exc, RegistryError) else where
+            raise type(exc)(f"{src}: {exc}") from None
         except BaseException as exc:  # noqa: BLE001  (a plug-in's check_inputs may do anything)
             reraise_interrupt(exc)
             raise ScenarioError(f"{where}: controller {c!r}: checking its inputs raised {describe(exc)}") from None

@@ -15,7 +15,8 @@ from pathlib import Path
 import pytest
 
 from flexbench.cli import main
-from flexbench.scenario import episode_seeds
+from flexbench.errors import ScenarioError
+from flexbench.scenario import episode_seeds, load_suite
 
 FLEXBENCH = str(Path(sys.executable).with_name("flexbench"))
 RESULT_FILES = ("results.csv", "results.json", "results.parquet", "episodes.jsonl", "report.md")
@@ -375,3 +376,26 @@ def test_view_missing_recording(tmp_path, capsys):
     assert_one_line_error(capsys.readouterr().err, "missing.rrd", "not found")
     assert main(["view", str(tmp_path)]) == 2          # a directory without any .rrd
     assert_one_line_error(capsys.readouterr().err, str(tmp_path), "no .rrd")
+
+
+def test_an_unknown_controller_names_its_source(tmp_path, capsys):
+    # given on the command line: the command line's error; in the file: the file's
+    p = suite_file(tmp_path, controllers=("rigid",))
+    assert main(["run", str(p), "--out", str(tmp_path / "o"), "--controllers", "rigid,nope"]) == 2
+    err = capsys.readouterr().err
+    assert_one_line_error(err, "--controllers", "'nope'", "allowed:")
+    assert str(p) not in err
+    (tmp_path / "q").mkdir()
+    q = suite_file(tmp_path / "q", controllers=("nope",))
+    assert main(["run", str(q), "--out", str(tmp_path / "o2")]) == 2
+    assert_one_line_error(capsys.readouterr().err, str(q), "'nope'", "allowed:")
+
+
+def test_suite_lookups_and_episode_seeds():
+    suite = load_suite("paper", controllers=["slow", "composite"])
+    assert suite.episode_seeds == episode_seeds(suite.seed, suite.seeds)
+    assert suite.scenario("mismatch").name == "mismatch"
+    assert suite.controller("composite").name == "composite"
+    for lookup, name in ((suite.scenario, "nope"), (suite.controller, "stochastic")):
+        with pytest.raises(ScenarioError, match=f"no \\w+ '{name}'; it has: "):
+            lookup(name)
