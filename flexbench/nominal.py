@@ -280,6 +280,22 @@ class NominalModel:
             A[nv:, nv + j] = (acc(q0, e) - acc(q0, -e)) / (2 * h)
         return A
 
+    def rest_inertia(self, theta: np.ndarray) -> np.ndarray:
+        """Mass matrix of the *elastic* model (links and rotors) at rest at ``theta`` (links at
+        ``theta``, motors at :meth:`rest_state`), in MuJoCo's coordinates, shape (nv, nv) (kg m^2).
+
+        With :meth:`linearization`, a generalized impulse ``p`` (N m s) at rest starts the linear
+        model from ``[0; M^-1 p]``.
+        """
+        m, arm = self.model, self.arm
+        d = mujoco.MjData(m)
+        d.qpos[arm.theta_qpos] = theta
+        d.qpos[arm.phi_qpos] = self.rest_state(theta)
+        mujoco.mj_forward(m, d)
+        M = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, d, M)
+        return M
+
     def elastic_modes(self, theta: np.ndarray, h: float = 1e-6) -> list[tuple[float, float, np.ndarray]]:
         """Oscillatory modes of the nominal *elastic* model linearised at rest at ``theta``.
 

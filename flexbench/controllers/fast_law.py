@@ -7,6 +7,11 @@ Both controllers design K_f with the same weights on their own fast model: the c
 nominal elastic model's fast subsystem (11) (assumed eps), the stochastic one on the identified
 shaping filter (23). The paper's ``tau_f = K_v xi_hat' + K_p xi_hat`` is ``K_p = -K_f[:, :n]``,
 ``K_v = -K_f[:, n:]``.
+
+Two kinds of weights: :class:`FastWeights`, given per joint (a weight on each xi_i'), and
+:class:`ModalDamping`, the damping rule applied per *mode* of the model the gain is designed on
+(for a coupled model the joints' coordinates mix the modes, and per-joint weights no longer set
+each mode's damping).
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["FastWeights", "fast_gain", "fast_closed_loop_poles", "damping_weight"]
+__all__ = ["FastWeights", "ModalDamping", "fast_gain", "fast_closed_loop_poles", "damping_weight", "fast_modes"]
 
 
 @dataclass(frozen=True)
@@ -46,6 +51,10 @@ class FastWeights:
                 if name == "r" and x <= 0:
                     raise ParameterError(f"r = {v!r}: the torque weight must be > 0")
 
+    def matrices(self, A_b: np.ndarray, A_a: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(Q, R)`` of the LQR of the fast model ``(A_b, A_a, B)``: :meth:`diag` (the model is not used)."""
+        return self.diag(A_b.shape[0])
+
     def diag(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """``(Q, R)`` of the LQR for n joints, shapes (2n, 2n) and (n, n)."""
         vals = []
@@ -62,13 +71,86 @@ def damping_weight(omega: float, zeta0: float, b: float, zeta: float, r: float =
     return max(0.0, (2 * zeta * omega) ** 2 - (2 * zeta0 * omega) ** 2) * r / b**2
 
 
-def fast_gain(A_b: np.ndarray, A_a: np.ndarray, B: np.ndarray, weights: FastWeights) -> np.ndarray:
+def fast_modes(A_b: np.ndarray, A_a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Modal form of a fast model: ``A_b = Phi diag(omega^2) Phi^-1`` and the damping ratios
+    ``zeta_k = (Phi^-1 A_a Phi)_kk / (2 omega_k)`` (exact when A_a is diagonal in the same basis:
+    per-joint filters, and the coupled filters the identification builds).
+
+    Returns
+    -------
+    omega : ndarray, shape (n,)
+        rad/s, slowest first.
+    zeta : ndarray, shape (n,)
+    Phi : ndarray, shape (n, n)
+        Real eigenvectors of A_b, columns scaled to a largest entry of +1.
+
+    Raises
+    ------
+    ParameterError
+        A_b has complex or non-positive eigenvalues (no oscillatory modal form).
+    """
+    w2, Phi = np.linalg.eig(A_b)
+    if np.abs(w2.imag).max() > 1e-9 * np.abs(w2).max() or w2.real.min() <= 0:
+        raise ParameterError(f"the fast model's A_b has eigenvalues {w2.tolist()}: no modal form with real "
+                             "positive omega^2")
+    order = np.argsort(w2.real)
+    w2, Phi = w2.real[order], Phi.real[:, order]
+    Phi = Phi / Phi[np.argmax(np.abs(Phi), axis=0), range(len(w2))]
+    omega = np.sqrt(w2)
+    zeta = np.diag(np.linalg.solve(Phi, A_a @ Phi)) / (2 * omega)
+    return omega, zeta, Phi
+
+
+@dataclass(frozen=True)
+class ModalDamping:
+    """LQR weights that give every mode of the fast model the damping ratio ``zeta`` (q_xi = 0).
+
+    In modal coordinates ``eta = Phi^-1 xi`` (:func:`fast_modes`) mode k is
+    ``eta_k'' = -omega_k^2 eta_k - 2 zeta_k omega_k eta_k' + l_k^T tau_f`` with ``l_k^T`` row k of
+    ``Phi^-1 B``; with the torque weight R = diag(r) it is the one-joint problem of
+    :class:`FastWeights` with ``b^2 / r = l_k^T R^-1 l_k``, so ``q_k = damping_weight(omega_k, zeta_k,
+    sqrt(l_k^T R^-1 l_k), zeta)`` on ``eta_k'^2``, i.e. the weight ``Phi^-T diag(q_k) Phi^-1`` on xi'.
+    Exact for modes that the inputs do not couple (per-joint filters: the rule of :func:`damping_weight`
+    per joint); for a coupled model the shared inputs couple the modes' designs (tests measure it).
+
+    Attributes
+    ----------
+    zeta : float
+        Target damping ratio of every mode, > 0.
+    r : float or tuple of float
+        Torque weights (1/(N m)^2), one number or one per joint, > 0.
+    """
+
+    zeta: float
+    r: float | tuple[float, ...] = 1.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.zeta) and self.zeta > 0):
+            raise ParameterError(f"fast_damping = {self.zeta!r}: must be > 0")
+        FastWeights(0.0, 0.0, self.r)
+
+    def matrices(self, A_b: np.ndarray, A_a: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(Q, R)`` of the LQR, shapes (2n, 2n) and (n, n)."""
+        n = A_b.shape[0]
+        _, R = FastWeights(0.0, 0.0, self.r).diag(n)
+        omega, zeta0, Phi = fast_modes(A_b, A_a)
+        Phi_inv = np.linalg.inv(Phi)
+        L = Phi_inv @ B
+        b = np.sqrt(np.einsum("ki,ij,kj->k", L, np.linalg.inv(R), L))
+        q = np.array([damping_weight(omega[k], zeta0[k], b[k], self.zeta) for k in range(n)])
+        Q = np.zeros((2 * n, 2 * n))
+        Q[n:, n:] = Phi_inv.T @ np.diag(q) @ Phi_inv
+        return Q, R
+
+
+def fast_gain(A_b: np.ndarray, A_a: np.ndarray, B: np.ndarray, weights: FastWeights | ModalDamping) -> np.ndarray:
     """LQR gain of the fast subsystem (python-control ``lqr``, continuous algebraic Riccati equation).
 
     Parameters
     ----------
     A_b, A_a, B : ndarray, shape (n, n)
-    weights : FastWeights
+        Full matrices (a coupled model) or diagonal ones (per joint).
+    weights : FastWeights or ModalDamping
 
     Returns
     -------
@@ -78,7 +160,7 @@ def fast_gain(A_b: np.ndarray, A_a: np.ndarray, B: np.ndarray, weights: FastWeig
     n = A_b.shape[0]
     A = np.block([[np.zeros((n, n)), np.eye(n)], [-A_b, -A_a]])
     Bf = np.vstack([np.zeros((n, n)), B])
-    Q, R = weights.diag(n)
+    Q, R = weights.matrices(A_b, A_a, B)
     K, _, _ = control.lqr(A, Bf, Q, R)
     return np.asarray(K)
 

@@ -1,10 +1,11 @@
 """``stochastic``: the paper's scheme (Sections III-IV), slow control + EKF + LQG fast control.
 
-The fast dynamics are modelled by the shaping filter (23), per joint, and the augmented state
-``x = [theta, theta', xi, xi']`` of (24) is estimated by an EKF from ``y = theta + v`` (25) alone.
-The fast control is ``tau_f = -K_f [xi_hat; xi_hat']`` with K_f from the algebraic Riccati equation of
-the (xi, xi') subsystem (python-control ``lqr``), and the total law is (26):
-``tau = tau_s0 + E tau_s1 + tau_f``.
+The fast dynamics are modelled by the shaping filter (23) — coupled (full matrices, the elastic
+modes of the arm) or per joint (the paper's diagonal form): parameter ``shaping_form`` — and the
+augmented state ``x = [theta, theta', xi, xi']`` of (24) is estimated by an EKF from
+``y = theta + v`` (25) alone. The fast control is ``tau_f = -K_f [xi_hat; xi_hat']`` with K_f from the
+algebraic Riccati equation of the (xi, xi') subsystem (python-control ``lqr``), and the total law is
+(26): ``tau = tau_s0 + E tau_s1 + tau_f``.
 
 The shaping-filter parameters come, as in the paper, from an identification experiment on the real
 arm (``shaping = "identify"``, the default: the harness runs the hammer test on the plant and hands the
@@ -14,22 +15,26 @@ the nominal model's fast subsystem (``shaping = "nominal"``, an ablation: no exp
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 
 from ..errors import ParameterError
-from collections.abc import Sequence
-
 from ..estimation.ekf import BatchEKF
 from ..estimation.process import RigidInput, RigidShapingProcess
-from ..estimation.shaping import ShapingFilter
+from ..estimation.shaping import CoupledShapingFilter, ShapingFilter
 from .base import Context, register, tunable
-from .fast_law import FastWeights, fast_gain
+from .fast_law import FastWeights, ModalDamping, fast_gain
 from .slow import SlowController, SlowParams, measurement_covariance
 
-__all__ = ["StochasticParams", "StochasticController", "FastLoopParams"]
+__all__ = ["StochasticParams", "StochasticController", "FastLoopParams", "SHAPING_FORMS"]
+
+#: The forms of the shaping filter (23) the controller can use.
+SHAPING_FORMS = ("coupled", "per-joint")
 
 
 @dataclass(frozen=True)
@@ -58,20 +63,32 @@ class StochasticParams(FastLoopParams):
     shaping : str
         ``"identify"`` (hammer test on the plant), ``"nominal"`` (the nominal fast subsystem) or the
         path of an identification JSON file.
+    shaping_form : str
+        ``"per-joint"`` (default): the paper's diagonal filters, one oscillator per joint;
+        ``"coupled"``: full matrices Lambda_a, Lambda_b, B, Q, the form that models the elastic modes
+        of an n-link arm, each of which moves every joint. For one joint both are the same model.
     q : float or None
         Intensity of the shaping filter's white noise w in the EKF (rad^2/s^7); ``None`` takes the
-        identified q (for ``shaping = "nominal"`` it must be given).
+        identified q (for ``shaping = "nominal"`` it must be given). Given, it replaces each q_i
+        (per-joint) or Q by ``q I`` (coupled).
     q_scale : float
-        Factor on q. The identified q scales with the square of the hammer impulse, so
+        Factor on q (or Q). The identified q scales with the square of the hammer impulse, so
         ``q_scale = 100`` is what a ten times harder blow would have given (a sensitivity study).
     accel_noise : float
         Intensity of the white noise on theta'' besides xi ((rad/s^2)^2 s): the slow model's error.
+    fast_damping : float or None
+        When given, the fast loop's LQR weights follow the damping rule per *mode* of the
+        controller's own shaping filter: every mode gets this damping ratio
+        (:class:`~flexbench.controllers.fast_law.ModalDamping`, q_xi = 0, torque weight ``r``); it
+        replaces q_xi and q_xi_dot, which must then stay at their defaults.
     """
 
     shaping: str = "identify"
+    shaping_form: str = "per-joint"
     q: float | None = None
     q_scale: float = tunable(1.0, 1e-3, 1e4, log=True)
     accel_noise: float = tunable(1e-6, 1e-10, 1e-1, log=True)
+    fast_damping: float | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -81,13 +98,21 @@ class StochasticParams(FastLoopParams):
             raise ParameterError(f"q_scale = {self.q_scale!r}: must be > 0")
         if self.shaping == "nominal" and self.q is None:
             raise ParameterError("shaping = 'nominal' needs q (the noise intensity has no nominal value)")
+        if self.shaping_form not in SHAPING_FORMS:
+            raise ParameterError(f"shaping_form = {self.shaping_form!r}: allowed: {', '.join(SHAPING_FORMS)}")
+        if self.fast_damping is not None:
+            defaults = FastLoopParams.__dataclass_fields__
+            if (self.q_xi, self.q_xi_dot) != (defaults["q_xi"].default, defaults["q_xi_dot"].default):
+                raise ParameterError("fast_damping sets the fast loop's weights per mode; it replaces q_xi and "
+                                     "q_xi_dot (give one or the other)")
+            ModalDamping(self.fast_damping, self.r)
 
-
-def shaping_stationary_covariance(sf: ShapingFilter) -> tuple[np.ndarray, np.ndarray]:
-    """Stationary variances of (xi, xi') of the shaping filter: q/(4 zeta w^3) and q/(4 zeta w)."""
-    w, z, q = (np.asarray(getattr(sf, k)) for k in ("omega_n", "zeta", "q"))
-    z = np.maximum(z, 1e-3)  # an undamped filter has no stationary variance
-    return q / (4 * z * w**3), q / (4 * z * w)
+    @property
+    def weights(self) -> FastWeights | ModalDamping:
+        """The fast loop's LQR weights: per joint, or per mode when ``fast_damping`` is given."""
+        if self.fast_damping is not None:
+            return ModalDamping(self.fast_damping, self.r)
+        return FastWeights(self.q_xi, self.q_xi_dot, self.r)
 
 
 @register("stochastic")
@@ -101,9 +126,12 @@ class StochasticController(SlowController):
 
     def check_inputs(self) -> None:
         if self.params.shaping not in ("identify", "nominal"):
-            ShapingFilter.from_json(self.params.shaping)     # raises IdentificationError naming the file
+            sf = ShapingFilter.from_json(self.params.shaping)     # raises IdentificationError naming the file
+            if self.params.shaping_form == "coupled":
+                sf.as_coupled()                                   # a file without the coupled form
 
-    def _shaping(self, context: Context) -> ShapingFilter:
+    def _shaping(self, context: Context) -> ShapingFilter | CoupledShapingFilter:
+        """The shaping filter this episode's EKF and fast loop use, in the form ``shaping_form``."""
         p = self.params
         if p.shaping == "identify":
             if context.identify is None:
@@ -117,10 +145,14 @@ class StochasticController(SlowController):
             sf = ShapingFilter.from_json(p.shaping)
         if sf.n != context.n_joints:
             raise ParameterError(f"shaping filter has {sf.n} joints; the model has {context.n_joints}")
-        if p.q is not None or p.q_scale != 1.0:
-            q = (p.q,) * sf.n if p.q is not None else sf.q
-            sf = ShapingFilter(sf.omega_n, sf.zeta, tuple(x * p.q_scale for x in q), sf.b)
-        return sf
+        form = sf.as_coupled() if p.shaping_form == "coupled" else sf
+        if p.q is None and p.q_scale == 1.0:
+            return form
+        Q = p.q * np.eye(sf.n) if p.q is not None else form.Q
+        Q = Q * p.q_scale
+        if isinstance(form, CoupledShapingFilter):
+            return dataclasses.replace(form, q=Q)
+        return ShapingFilter(sf.omega_n, sf.zeta, tuple(np.diag(Q)), sf.b)
 
     def _init_estimator(self, contexts: Sequence[Context]) -> None:
         n, p, c0 = self.n, self.params, contexts[0]
@@ -128,8 +160,8 @@ class StochasticController(SlowController):
         process = RigidShapingProcess(self.nominal, shapings, p.accel_noise)
         H = np.hstack([np.eye(n), np.zeros((n, 3 * n))])       # (25): y = theta + v
         x0 = np.stack([np.r_[c.ref0[0], np.zeros(3 * n)] for c in contexts])
-        P0 = np.stack([np.diag(np.r_[np.full(n, 1e-6), np.full(n, 1e-4), *shaping_stationary_covariance(sf)])
-                       for sf in shapings])
+        P0 = np.stack([scipy.linalg.block_diag(np.diag(np.r_[np.full(n, 1e-6), np.full(n, 1e-4)]),
+                                               sf.stationary_covariance()) for sf in shapings])
         self.ekf = BatchEKF(process, H, measurement_covariance(contexts, "theta"), c0.dt, x0, P0,
                             p.jacobian_period)
         self._input = RigidInput(self._zeros, self._zeros)

@@ -1,13 +1,23 @@
 """The shaping filter (23): a second-order model of the fast (elastic) dynamics driven by white noise.
 
-Per joint ``i``::
+Two forms of the same equation ::
 
-    xi_i'' + 2 zeta_i omega_i xi_i' + omega_i^2 xi_i = w_i(t) + b_i tau_f,i,    E[w_i(t) w_i(s)] = q_i delta(t - s)
+    xi'' + Lambda_a xi' + Lambda_b xi = w(t) + B tau_f,      E[w(t) w(s)^T] = Q delta(t - s)
+
+* :class:`ShapingFilter`, per joint (the paper's form): ``Lambda_a = diag(2 zeta_i omega_i)``,
+  ``Lambda_b = diag(omega_i^2)``, ``B = diag(b_i)``, ``Q = diag(q_i)``: joint i's filter is a
+  second-order oscillator of its own, uncoupled from the others;
+* :class:`CoupledShapingFilter`, full (n, n) matrices: the elastic modes of an n-link arm involve
+  every joint, ``Lambda_b = Phi diag(omega_k^2) Phi^-1``, ``Lambda_a = Phi diag(2 zeta_k omega_k)
+  Phi^-1`` with the mode shapes Phi (docs/identification.md).
 
 ``xi`` (rad/s^2) is the link acceleration that the rigid model misses, ``xi = J_l^-1 psi_f + O(E^2)``
 (Section III). ``omega`` in rad/s, ``zeta`` dimensionless, ``q`` in rad^2/s^7 (the intensity of a white
 jerk-rate input), ``b`` in rad/(N m s^4). In the augmented model (24) ``xi`` adds to the rigid
-acceleration: ``theta'' = F(theta, theta') + G(theta) tau_s0 + xi``.
+acceleration: ``theta'' = F(theta, theta') + G(theta) tau_s0 + xi``. Both forms give
+:class:`~flexbench.estimation.process.RigidShapingProcess` and
+:func:`~flexbench.controllers.fast_law.fast_gain` the matrices ``Lambda_a``, ``Lambda_b``, ``B``,
+``Q``, each of shape (n, n).
 """
 
 from __future__ import annotations
@@ -18,12 +28,31 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import scipy.linalg
 
 from ..errors import IdentificationError
 
-__all__ = ["ShapingFilter", "model_psd", "fast_transfer"]
+__all__ = ["ShapingFilter", "CoupledShapingFilter", "model_psd", "fast_transfer"]
 
 _KEYS = ("omega_n", "zeta", "q", "b")
+#: JSON keys of the coupled form (the matrices of (23)), in the ``"coupled"`` table of a file.
+_COUPLED_KEYS = ("Lambda_b", "Lambda_a", "B", "Q")
+
+
+def _read_json(path: str | Path) -> tuple[dict, str]:
+    p = Path(path)
+    try:
+        return json.loads(p.read_text()), str(p)
+    except FileNotFoundError:
+        raise IdentificationError(f"{p}: identification file not found") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise IdentificationError(f"{p}: not a readable JSON file ({exc})") from None
+
+
+def _companion(Lambda_b: np.ndarray, Lambda_a: np.ndarray) -> np.ndarray:
+    """State matrix of the unforced filter (23) in ``[xi, xi']``, shape (2n, 2n)."""
+    n = Lambda_b.shape[0]
+    return np.block([[np.zeros((n, n)), np.eye(n)], [-Lambda_b, -Lambda_a]])
 
 
 @dataclass(frozen=True)
@@ -40,12 +69,16 @@ class ShapingFilter:
         Intensity of the driving white noise w (rad^2/s^7), > 0.
     b : tuple of float
         Gain of the fast control tau_f into xi'' (rad/(N m s^4)), finite and nonzero.
+    coupled : CoupledShapingFilter or None
+        The coupled form identified from the same experiment (several joints), if any; see
+        :meth:`as_coupled`.
     """
 
     omega_n: tuple[float, ...]
     zeta: tuple[float, ...]
     q: tuple[float, ...]
     b: tuple[float, ...]
+    coupled: "CoupledShapingFilter | None" = None
 
     def __post_init__(self) -> None:
         for key in _KEYS:    # one joint may be given as plain numbers
@@ -71,6 +104,12 @@ class ShapingFilter:
             raise IdentificationError(f"shaping filter: q = {list(self.q)}: must be > 0")
         if min(abs(x) for x in self.b) == 0:
             raise IdentificationError(f"shaping filter: b = {list(self.b)}: must be nonzero")
+        if self.coupled is not None:
+            if not isinstance(self.coupled, CoupledShapingFilter):
+                raise IdentificationError(f"shaping filter: coupled = {self.coupled!r}: must be a CoupledShapingFilter")
+            if self.coupled.n != n:
+                raise IdentificationError(f"shaping filter: the coupled form has {self.coupled.n} joints, "
+                                          f"the per-joint form {n}")
 
     @property
     def n(self) -> int:
@@ -96,12 +135,44 @@ class ShapingFilter:
         """Intensity of w, diag(q) (rad^2/s^7), shape (n, n)."""
         return np.diag(np.asarray(self.q))
 
+    def stationary_covariance(self) -> np.ndarray:
+        """Stationary covariance of ``[xi, xi']`` under the white noise alone, shape (2n, 2n).
+
+        Per joint ``q/(4 zeta omega^3)`` and ``q/(4 zeta omega)`` (zeta floored at 1e-3: an
+        undamped filter has none); ``xi`` and ``xi'`` are uncorrelated.
+        """
+        w, z, q = (np.asarray(getattr(self, k)) for k in ("omega_n", "zeta", "q"))
+        z = np.maximum(z, 1e-3)
+        return np.diag(np.r_[q / (4 * z * w**3), q / (4 * z * w)])
+
+    def as_coupled(self) -> "CoupledShapingFilter":
+        """The coupled form: the identified one, or for one joint the same filter as (1, 1) matrices
+        (one joint has one elastic mode, so both forms are one model).
+
+        Raises
+        ------
+        IdentificationError
+            Several joints and no coupled form (e.g. a file written without one).
+        """
+        if self.coupled is not None:
+            return self.coupled
+        if self.n == 1:
+            return CoupledShapingFilter(self.Lambda_b, self.Lambda_a, self.B, self.Q)
+        raise IdentificationError(f"shaping filter of {self.n} joints has no coupled form (the per-joint "
+                                  "parameters alone); identify again, or use shaping_form = 'per-joint'")
+
     def to_dict(self) -> dict:
-        return {k: list(getattr(self, k)) for k in _KEYS}
+        """``{"omega_n": [...], "zeta": [...], "q": [...], "b": [...]}`` and, if there is one, the
+        coupled form's matrices under ``"coupled"`` (:meth:`CoupledShapingFilter.to_dict`)."""
+        d = {k: list(getattr(self, k)) for k in _KEYS}
+        if self.coupled is not None:
+            d["coupled"] = self.coupled.to_dict()
+        return d
 
     @classmethod
     def from_dict(cls, data: dict, where: str = "shaping filter") -> "ShapingFilter":
-        """Build from ``{"omega_n": [...], "zeta": [...], "q": [...], "b": [...]}`` (lists or numbers)."""
+        """Build from ``{"omega_n": [...], "zeta": [...], "q": [...], "b": [...]}`` (lists or numbers),
+        with the optional ``"coupled"`` table of the coupled form."""
         if not isinstance(data, dict):
             raise IdentificationError(f"{where}: expected a table with keys {', '.join(_KEYS)}")
         missing = [k for k in _KEYS if k not in data]
@@ -114,6 +185,8 @@ class ShapingFilter:
             if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
                 raise IdentificationError(f"{where}: {k} = {data[k]!r} must be numbers")
             vals[k] = tuple(float(x) for x in v)
+        if data.get("coupled") is not None:
+            vals["coupled"] = CoupledShapingFilter.from_dict(data["coupled"], where=f"{where}: coupled")
         try:
             return cls(**vals)
         except IdentificationError as exc:
@@ -121,23 +194,194 @@ class ShapingFilter:
 
     @classmethod
     def from_json(cls, path: str | Path) -> "ShapingFilter":
-        """Read an identification file (``identify.json``: the four keys, lists per joint)."""
-        p = Path(path)
-        try:
-            data = json.loads(p.read_text())
-        except FileNotFoundError:
-            raise IdentificationError(f"{p}: identification file not found") from None
-        except (OSError, json.JSONDecodeError) as exc:
-            raise IdentificationError(f"{p}: not a readable JSON file ({exc})") from None
-        return cls.from_dict(data, where=str(p))
+        """Read an identification file (``identify.json``: the four keys, lists per joint, and the
+        optional ``"coupled"`` table; other keys such as ``_meta`` are ignored)."""
+        data, where = _read_json(path)
+        return cls.from_dict(data, where=where)
 
     @classmethod
     def from_fast_subsystem(cls, A_b: np.ndarray, A_a: np.ndarray, B: np.ndarray, q: float | np.ndarray
                             ) -> "ShapingFilter":
-        """The decoupled (diagonal) shaping filter of a fast subsystem ``xi'' = -A_b xi - A_a xi' + B u``."""
+        """The shaping filter of a fast subsystem ``xi'' = -A_b xi - A_a xi' + B u`` such as (11).
+
+        The per-joint form takes the diagonals (``omega_i^2 = A_b[i, i]``, ``2 zeta_i omega_i =
+        A_a[i, i]``, ``b_i = B[i, i]``, noise ``q_i = q``); for several joints the coupled form is the
+        fast subsystem itself with ``Q = diag(q)``.
+
+        Parameters
+        ----------
+        A_b, A_a, B : ndarray, shape (n, n)
+        q : float or ndarray, shape (n,)
+            Noise intensity (rad^2/s^7).
+        """
         wn = np.sqrt(np.diag(A_b))
         n = len(wn)
-        return cls(tuple(wn), tuple(np.diag(A_a) / (2 * wn)), tuple(np.broadcast_to(q, n)), tuple(np.diag(B)))
+        q = np.broadcast_to(np.asarray(q, dtype=float), n)
+        coupled = CoupledShapingFilter(A_b, A_a, B, np.diag(q)) if n > 1 else None
+        return cls(tuple(wn), tuple(np.diag(A_a) / (2 * wn)), tuple(q), tuple(np.diag(B)), coupled)
+
+
+@dataclass(frozen=True)
+class CoupledShapingFilter:
+    """The coupled form of the shaping filter (23): full matrices.
+
+    ``xi'' + Lambda_a xi' + Lambda_b xi = w + B tau_f`` with ``E[w(t) w(s)^T] = Q delta(t - s)``.
+    Stored as nested tuples (hashable, comparable); the properties give arrays.
+
+    Attributes
+    ----------
+    lambda_b : tuple of tuples, shape (n, n)
+        Lambda_b (1/s^2). With Lambda_a, the unforced filter must be asymptotically stable (every
+        eigenvalue of ``[[0, I], [-Lambda_b, -Lambda_a]]`` in the open left half-plane).
+    lambda_a : tuple of tuples, shape (n, n)
+        Lambda_a (1/s).
+    b : tuple of tuples, shape (n, n)
+        B, the fast control's input into xi'' (rad/(N m s^4)); nonsingular.
+    q : tuple of tuples, shape (n, n)
+        Q, intensity of w (rad^2/s^7): symmetric, positive semidefinite, positive diagonal.
+    """
+
+    lambda_b: tuple[tuple[float, ...], ...]
+    lambda_a: tuple[tuple[float, ...], ...]
+    b: tuple[tuple[float, ...], ...]
+    q: tuple[tuple[float, ...], ...]
+
+    def __post_init__(self) -> None:
+        mats = {}
+        for key, name in zip(("lambda_b", "lambda_a", "b", "q"), _COUPLED_KEYS):
+            v = getattr(self, key)
+            try:
+                M = np.array(v, dtype=float)
+            except (TypeError, ValueError):
+                raise IdentificationError(f"coupled shaping filter: {name} = {v!r}: must be a matrix of numbers") \
+                    from None
+            if M.ndim != 2 or M.shape[0] != M.shape[1] or M.shape[0] == 0:
+                raise IdentificationError(f"coupled shaping filter: {name} has shape {M.shape}: must be square (n, n)")
+            if not np.all(np.isfinite(M)):
+                raise IdentificationError(f"coupled shaping filter: {name} = {M.tolist()} is not finite")
+            mats[name] = M
+            object.__setattr__(self, key, tuple(tuple(float(x) for x in row) for row in M))
+        n = mats["Lambda_b"].shape[0]
+        for name, M in mats.items():
+            if M.shape[0] != n:
+                raise IdentificationError(f"coupled shaping filter: {name} is ({M.shape[0]}, {M.shape[0]}), "
+                                          f"Lambda_b ({n}, {n})")
+        lam = np.linalg.eigvals(_companion(mats["Lambda_b"], mats["Lambda_a"]))
+        if lam.real.max() >= 0:
+            raise IdentificationError(f"coupled shaping filter: not stable: the eigenvalue "
+                                      f"{complex(lam[np.argmax(lam.real)]):.4g} of [[0, I], [-Lambda_b, -Lambda_a]] "
+                                      "is not in the open left half-plane")
+        B = mats["B"]
+        if np.linalg.cond(B) > 1e12:
+            raise IdentificationError(f"coupled shaping filter: B = {B.tolist()} is singular")
+        Q = mats["Q"]
+        scale = np.abs(Q).max()
+        if np.abs(Q - Q.T).max() > 1e-9 * scale:
+            raise IdentificationError(f"coupled shaping filter: Q = {Q.tolist()} is not symmetric")
+        if np.diag(Q).min() <= 0 or np.linalg.eigvalsh(Q).min() < -1e-9 * scale:
+            raise IdentificationError(f"coupled shaping filter: Q = {Q.tolist()}: must be positive semidefinite "
+                                      "with a positive diagonal")
+
+    @property
+    def n(self) -> int:
+        return len(self.lambda_b)
+
+    @property
+    def Lambda_a(self) -> np.ndarray:
+        """Lambda_a (1/s), shape (n, n)."""
+        return np.array(self.lambda_a)
+
+    @property
+    def Lambda_b(self) -> np.ndarray:
+        """Lambda_b (1/s^2), shape (n, n)."""
+        return np.array(self.lambda_b)
+
+    @property
+    def B(self) -> np.ndarray:
+        """B (rad/(N m s^4)), shape (n, n)."""
+        return np.array(self.b)
+
+    @property
+    def Q(self) -> np.ndarray:
+        """Intensity of w (rad^2/s^7), shape (n, n)."""
+        return np.array(self.q)
+
+    def modes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The filter's modes, slowest first.
+
+        Returns
+        -------
+        omega : ndarray, shape (n,)
+            Natural frequencies ``|lambda|`` of the eigenvalue pairs of the unforced filter (rad/s).
+        zeta : ndarray, shape (n,)
+            Damping ratios ``-Re(lambda) / |lambda|``.
+        shapes : ndarray, shape (n, n)
+            Column k: the xi part of mode k's eigenvector, real part after scaling its largest
+            entry to +1 (exact for the real modes of ``Lambda_b = Phi diag(omega^2) Phi^-1``).
+        """
+        n = self.n
+        lam, V = np.linalg.eig(_companion(self.Lambda_b, self.Lambda_a))
+        keep = np.flatnonzero(lam.imag > 0)
+        if len(keep) != n:                    # an overdamped mode: take the slower real root of each pair
+            keep = np.argsort(np.abs(lam))[::2][:n]
+        keep = keep[np.argsort(np.abs(lam[keep]))]
+        shapes = V[:n, keep]
+        shapes = shapes / shapes[np.argmax(np.abs(shapes), axis=0), range(len(keep))]
+        return np.abs(lam[keep]), -lam[keep].real / np.abs(lam[keep]), shapes.real
+
+    def stationary_covariance(self) -> np.ndarray:
+        """Stationary covariance of ``[xi, xi']`` under the white noise alone, shape (2n, 2n): the
+        solution P of the Lyapunov equation ``A P + P A^T + G Q G^T = 0`` of the unforced filter."""
+        n = self.n
+        G = np.vstack([np.zeros((n, n)), np.eye(n)])
+        P = scipy.linalg.solve_continuous_lyapunov(_companion(self.Lambda_b, self.Lambda_a), -G @ self.Q @ G.T)
+        return (P + P.T) / 2
+
+    def to_dict(self) -> dict:
+        """``{"Lambda_b": [[...]], "Lambda_a": [[...]], "B": [[...]], "Q": [[...]]}`` (rows)."""
+        return {name: [list(r) for r in getattr(self, key)]
+                for key, name in zip(("lambda_b", "lambda_a", "b", "q"), _COUPLED_KEYS)}
+
+    @classmethod
+    def from_dict(cls, data: dict, where: str = "coupled shaping filter") -> "CoupledShapingFilter":
+        """Build from ``{"Lambda_b": [[...]], "Lambda_a": [[...]], "B": [[...]], "Q": [[...]]}``."""
+        if not isinstance(data, dict):
+            raise IdentificationError(f"{where}: expected a table with keys {', '.join(_COUPLED_KEYS)}")
+        missing = [k for k in _COUPLED_KEYS if k not in data]
+        if missing:
+            raise IdentificationError(f"{where}: missing key {missing[0]!r}; needs {', '.join(_COUPLED_KEYS)}")
+        vals = []
+        for k in _COUPLED_KEYS:
+            v = data[k]
+            if not (isinstance(v, list) and v and all(isinstance(r, list) for r in v)
+                    and all(isinstance(x, (int, float)) and not isinstance(x, bool) for r in v for x in r)):
+                raise IdentificationError(f"{where}: {k} = {v!r} must be a matrix (a list of rows of numbers)")
+            if len({len(r) for r in v}) != 1:
+                raise IdentificationError(f"{where}: {k} has rows of different lengths")
+            vals.append(tuple(tuple(float(x) for x in r) for r in v))
+        try:
+            return cls(*vals)
+        except IdentificationError as exc:
+            raise IdentificationError(f"{where}: {str(exc).removeprefix('coupled shaping filter: ')}") from None
+
+    @classmethod
+    def from_modes(cls, omega: np.ndarray, zeta: np.ndarray, shapes: np.ndarray, B: np.ndarray,
+                   Q: np.ndarray) -> "CoupledShapingFilter":
+        """``Lambda_b = Phi diag(omega^2) Phi^-1``, ``Lambda_a = Phi diag(2 zeta omega) Phi^-1``.
+
+        Parameters
+        ----------
+        omega, zeta : ndarray, shape (n,)
+            Natural frequencies (rad/s) and damping ratios of the elastic modes.
+        shapes : ndarray, shape (n, n)
+            Phi: column k is mode k's shape in the coordinates xi; nonsingular.
+        B, Q : ndarray, shape (n, n)
+        """
+        Phi = np.asarray(shapes, dtype=float)
+        Phi_inv = np.linalg.inv(Phi)
+        w, z = np.asarray(omega, dtype=float), np.asarray(zeta, dtype=float)
+        return cls(Phi @ np.diag(w**2) @ Phi_inv, Phi @ np.diag(2 * z * w) @ Phi_inv, np.asarray(B),
+                   (np.asarray(Q) + np.asarray(Q).T) / 2)
 
 
 def fast_transfer(omega: np.ndarray, omega_n: float, zeta: float) -> np.ndarray:
