@@ -436,7 +436,8 @@ def fit_coupled(f: np.ndarray, frf_hammer: np.ndarray, frf_motor: np.ndarray, sl
     1. the peaks nearest the nominal model's elastic modes ``expected_hz``, one per mode, of the mode
        indicator: the mean of the 2 n^2 responses in xi, ``|(H_slow^-1 T)_ij|^2`` (the rigid path
        divided out, so that a peak stands out of the rigid modes' slope), each normalised to its
-       largest value above the rigid cutoff (so that a mode one experiment shows best counts too),
+       median above the rigid cutoff (so that a mode one experiment shows best counts too, and a
+       response without resonance, flat at 1, does not bury the peaks of the others),
        where the records ``2 I_j^2 |T_ij|^2 / T`` stand 30x above the sensor's noise floor on
        average;
     2. omega_k, zeta_k common to all 2 n^2 responses: nonlinear least squares (variable projection:
@@ -487,7 +488,9 @@ def fit_coupled(f: np.ndarray, frf_hammer: np.ndarray, frf_motor: np.ndarray, sl
     above = (f > cutoff_hz) & (f < fs / 4)
     indicator = np.zeros(len(f))
     xi = np.abs(np.linalg.solve(slow[above], frf[above])) ** 2
-    indicator[above] = (xi / xi.max(axis=0)).mean(axis=(1, 2))
+    level_xi = np.median(xi, axis=0)
+    seen = level_xi > 1e-12 * level_xi.max()       # responses that are there (a decoupled arm has zeros)
+    indicator[above] = (xi[:, seen] / level_xi[seen]).mean(axis=1)
     logi = np.log(np.maximum(indicator, 1e-300))
     search = above & (level > 30)
     cand, _ = scipy.signal.find_peaks(np.where(search, logi, logi.min()), prominence=math.log(10))
@@ -650,10 +653,15 @@ def identify(arm: ArmModel, nominal: NominalModel, measurement: MeasurementSpec,
                                      frf_motor=frf, frf_model=bi * unit, band=band, peak_hz=f_peak,
                                      cutoff_hz=cutoff))
     coupled = fit = None
+    why = ""
     if n > 1:
-        # Elastic modes expected above the rigid cutoff (Hz), one per joint, slowest first.
+        # Elastic modes expected above the rigid cutoff (Hz), one per joint, slowest first. A coupled fit
+        # that fails leaves the per-joint filters usable (the reason goes with them).
         modes = sorted(mo[0] / (2 * np.pi) for mo in nominal.elastic_modes(theta0) if mo[0] / (2 * np.pi) > cutoff)
-        coupled, fit = fit_coupled(f, np.stack(frf_h, axis=2), np.stack(frf_m, axis=2), slow_all, hammer_I,
-                                   motor_I, N * dt, np.array(modes), cutoff, spec.band, floor, fs)
-    shaping = ShapingFilter(tuple(omega_n), tuple(zeta), tuple(q), tuple(b), coupled)
+        try:
+            coupled, fit = fit_coupled(f, np.stack(frf_h, axis=2), np.stack(frf_m, axis=2), slow_all, hammer_I,
+                                       motor_I, N * dt, np.array(modes), cutoff, spec.band, floor, fs)
+        except IdentificationError as exc:
+            why = str(exc)
+    shaping = ShapingFilter(tuple(omega_n), tuple(zeta), tuple(q), tuple(b), coupled, coupled_error=why)
     return IdentificationResult(shaping, spectra, fit, hammer_I, motor_I)

@@ -48,6 +48,15 @@ def single_link_elastic_mode(eps, theta0=0.0):
 def mujoco_elastic_frequencies(arm, theta0, h=1e-6):
     """Natural frequencies (rad/s) of the oscillatory modes of the plant MJCF linearised at rest at
     theta0 (central differences of qacc from mj_forward on a scratch MjData), fastest first."""
+    A, _ = mujoco_linearization(arm, theta0, h)
+    lam = np.linalg.eigvals(A)
+    lam = lam[lam.imag > 1e-6]
+    return np.sort(np.abs(lam))[::-1]
+
+
+def mujoco_linearization(arm, theta0, h=1e-6):
+    """``(A, q0)``: the plant MJCF linearised at rest at theta0, ``x' = A x`` with ``x = [q - q0; v]``
+    (central differences of qacc from mj_forward on a scratch MjData), and the rest qpos q0."""
     m = arm.model
     d = mujoco.MjData(m)
     # rest: phi = theta + K^-1 G(theta), with G from inverse dynamics with the springs relaxed
@@ -72,9 +81,7 @@ def mujoco_elastic_frequencies(arm, theta0, h=1e-6):
         e[j] = h
         A[nv:, j] = (acc(q0 + e, 0 * e) - acc(q0 - e, 0 * e)) / (2 * h)
         A[nv:, nv + j] = (acc(q0, e) - acc(q0, -e)) / (2 * h)
-    lam = np.linalg.eigvals(A)
-    lam = lam[lam.imag > 1e-6]
-    return np.sort(np.abs(lam))[::-1]
+    return A, q0
 
 
 def run_identify(eps=0.01, seed=0, meas=MEAS, overrides=None, **spec):

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -72,6 +72,9 @@ class ShapingFilter:
     coupled : CoupledShapingFilter or None
         The coupled form identified from the same experiment (several joints), if any; see
         :meth:`as_coupled`.
+    coupled_error : str
+        Why there is no coupled form, when the experiment's coupled fit failed (not compared, not
+        written to files).
     """
 
     omega_n: tuple[float, ...]
@@ -79,6 +82,7 @@ class ShapingFilter:
     q: tuple[float, ...]
     b: tuple[float, ...]
     coupled: "CoupledShapingFilter | None" = None
+    coupled_error: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
         for key in _KEYS:    # one joint may be given as plain numbers
@@ -158,8 +162,9 @@ class ShapingFilter:
             return self.coupled
         if self.n == 1:
             return CoupledShapingFilter(self.Lambda_b, self.Lambda_a, self.B, self.Q)
-        raise IdentificationError(f"shaping filter of {self.n} joints has no coupled form (the per-joint "
-                                  "parameters alone); identify again, or use shaping_form = 'per-joint'")
+        why = f" ({self.coupled_error})" if self.coupled_error else " (the per-joint parameters alone)"
+        raise IdentificationError(f"shaping filter of {self.n} joints has no coupled form{why}; "
+                                  "use shaping_form = 'per-joint'")
 
     def to_dict(self) -> dict:
         """``{"omega_n": [...], "zeta": [...], "q": [...], "b": [...]}`` and, if there is one, the
