@@ -257,18 +257,3 @@ def test_sizing_rule_fixed_and_errors():
         assert "\n" not in str(info.value)
     with pytest.raises(ParameterError, match="shaping_form = 'full': allowed: coupled, per-joint"):
         make_controller("stochastic", {"shaping_form": "full"})
-
-
-# -- in the controller --------------------------------------------------------------------------------
-
-
-def test_single_link_episode_is_the_same_in_both_forms():
-    """One joint: the coupled and the per-joint forms are one model, so the episodes agree."""
-    s = Scenario(name="one", duration=1.0, measurement=MEAS, identification=IdentificationSpec(duration=20.0))
-    eps = [run_episode(s, ControllerSpec("stochastic", {"shaping_form": form}), 0) for form in SHAPING]
-    assert all(ep.status == "ok" for ep in eps)
-    np.testing.assert_allclose(eps[0].theta, eps[1].theta, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(eps[0].tau, eps[1].tau, rtol=0, atol=1e-9)
-
-
-SHAPING = ("per-joint", "coupled")

@@ -1,0 +1,63 @@
+"""The stochastic scheme on the two-link arm (docs/paper.md, "The scheme on n links"): real episodes of
+the `two-link` suite's nominal scenario, measured against the composite controller's RMS error."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from flexbench.harness import run_episode
+from flexbench.identify import IdentificationSpec
+from flexbench.scenario import ControllerSpec, load_suite
+
+SUITE = load_suite("benchmarks/two-link.toml")
+NOMINAL = next(s for s in SUITE.scenarios if s.name == "nominal")
+SIZED = dataclasses.replace(NOMINAL, identification=IdentificationSpec(impulse_rule="vibration-to-noise"))
+
+
+def spec(name):
+    return next(c for c in SUITE.controllers if c.name == name)
+
+
+@pytest.fixture(scope="module")
+def rms():
+    """RMS tracking error (rad) of the full 5 s episode, seed 0: composite; stochastic per joint with
+    the fixed blow (the paper's experiment, before); stochastic coupled with the sized blows (after)."""
+    out = {}
+    for key, scenario, name in (("composite", NOMINAL, "composite"), ("before", NOMINAL, "stochastic"),
+                                ("after", SIZED, "stochastic-coupled")):
+        ep = run_episode(scenario, spec(name), 0)
+        assert ep.status == "ok", ep.message
+        out[key] = ep.metrics["rms_error"]
+    print(f"two-link nominal RMS (rad): {out}")
+    return out
+
+
+def test_coupled_filter_and_sized_blows_reduce_the_error(rms):
+    """Both changes together cut the stochastic scheme's RMS error on two-link nominal by more than a
+    factor 5 (measured 1.19 -> 0.154 rad)."""
+    assert rms["after"] < rms["before"] / 5
+
+
+@pytest.mark.xfail(strict=True, reason="measured: stochastic-coupled with sized blows reaches 0.154 rad RMS, "
+                                       "6x the composite's 0.026 (docs/paper.md, 'The scheme on n links')")
+def test_stochastic_tracks_within_twice_the_composite(rms):
+    """The issue's target: RMS <= 2 x the composite's. Not met (strict xfail: it fails loudly once it
+    holds)."""
+    assert rms["after"] <= 2 * rms["composite"]
+
+
+def test_single_link_episode_is_the_same_in_both_forms():
+    """One joint: the coupled and the per-joint forms are one model, so the episodes agree (to rounding:
+    the coupled form's initial covariance comes from a Lyapunov solver, the per-joint one in closed form)."""
+    paper = load_suite("benchmarks/paper.toml")
+    s = dataclasses.replace(next(x for x in paper.scenarios if x.name == "nominal"), duration=1.0,
+                            identification=IdentificationSpec(duration=20.0))
+    base = dict(next(c for c in paper.controllers if c.name == "stochastic").params)
+    eps = [run_episode(s, ControllerSpec("stochastic", {**base, "shaping_form": form}), 0)
+           for form in ("per-joint", "coupled")]
+    assert all(ep.status == "ok" for ep in eps), [ep.message for ep in eps]
+    np.testing.assert_allclose(eps[1].theta, eps[0].theta, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(eps[1].tau, eps[0].tau, rtol=1e-8, atol=1e-9)     # rounding: Lyapunov P0
