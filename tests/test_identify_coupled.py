@@ -146,7 +146,8 @@ def test_coupled_form_of_decoupled_filters_is_the_per_joint_one():
 def test_modal_damping_on_decoupled_and_coupled_models():
     """Per joint, ModalDamping is damping_weight on each joint (every closed-loop mode at the target
     zeta: the one-joint LQR by hand). On a coupled model it sets the weights per mode; the shared
-    inputs then couple the modes' designs, and the damping reached is measured (within 0.1 here)."""
+    inputs then couple the modes' designs, and the damping reached is measured (0.6996 on both modes
+    here; asserted within 0.01)."""
     w, z, b = np.array([12.0, 40.0]), np.array([0.03, 0.015]), np.array([60.0, 2500.0])
     pj = ShapingFilter(tuple(w), tuple(z), (1.0, 1.0), tuple(b))
     md = ModalDamping(0.7)
@@ -160,7 +161,7 @@ def test_modal_damping_on_decoupled_and_coupled_models():
     K = fast_gain(cp.Lambda_b, cp.Lambda_a, cp.B, md)
     got = closed_loop_damping(cp.Lambda_b, cp.Lambda_a, cp.B, K)
     print(f"coupled model, target 0.7 per mode: closed-loop damping {got}")
-    np.testing.assert_allclose(got, 0.7, atol=0.1)
+    np.testing.assert_allclose(got, 0.7, atol=0.01)
 
 
 # -- the two-link experiment ---------------------------------------------------------------------------
@@ -188,8 +189,8 @@ def plant_modes(nom, theta0):
 
 def test_two_link_coupled_identification_matches_the_plant_modes(two_link):
     """The coupled fit on the two-link plant: frequencies within 0.5 %, damping within 10 %, the link
-    components of the mode shapes within 0.02 of the linearised elastic model's (measured 0.07 %,
-    1 %, 0.003)."""
+    components of the mode shapes within 0.02 of the linearised elastic model's (measured 0.06 %,
+    0.002 in the shapes)."""
     arm, nom, res = two_link
     omega, shapes = plant_modes(nom, np.zeros(2))
     omega_id, zeta_id, shapes_id = res.shaping.coupled.modes()

@@ -1,0 +1,71 @@
+"""The stochastic scheme on the two-link arm: what the blow sizing and the coupled shaping filter change.
+
+    python benchmarks/stochastic_nlink.py
+
+For the `two-link` suite's nominal scenario, under the identification rules ``fixed`` (the paper's
+0.05 N m s blow) and ``vibration-to-noise`` (ratio 100): each joint's blow and identified q, the
+coupled fit's modes, and the dominant closed-loop eigenvalues at rest (flexbench.analysis) of the
+composite controller and of the suite's stochastic variants; then the static gain of the identified
+coupled filter against the rigid effect of a constant motor torque, and one 5 s episode (seed 0) with
+the identified B and with ``B = Lambda_b (J_l + J_m)^-1``. Used in docs/paper.md ("The scheme on n
+links").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from flexbench.analysis import closed_loop_eigenvalues, dominant_modes
+from flexbench.estimation.shaping import CoupledShapingFilter
+from flexbench.harness import run_episode, runtime_for
+from flexbench.identify import IdentificationSpec
+from flexbench.scenario import ControllerSpec, load_suite
+
+VARIANTS = ("stochastic", "stochastic-coupled", "stochastic-coupled-modal")
+
+
+def main() -> None:
+    suite = load_suite(Path(__file__).with_name("two-link.toml"))
+    specs = {c.name: c for c in suite.controllers}
+    nominal = next(s for s in suite.scenarios if s.name == "nominal")
+    rules = {"fixed": IdentificationSpec(), "vibration-to-noise": IdentificationSpec(impulse_rule="vibration-to-noise")}
+    for rule, ident in rules.items():
+        s = dataclasses.replace(nominal, identification=ident)
+        res = runtime_for(s).identification()
+        sf = res.shaping
+        print(f"rule {rule}: hammer {np.round(res.hammer_impulse, 4).tolist()} N m s, motor "
+              f"{np.round(res.motor_impulse, 4).tolist()} N m s; per-joint q {[float(f'{q:.3g}') for q in sf.q]}")
+        if sf.coupled is not None:
+            w, z, shapes = sf.coupled.modes()
+            print(f"  coupled: omega {np.round(w, 3).tolist()} rad/s, zeta {np.round(z, 4).tolist()}, shapes "
+                  f"{np.round(shapes, 3).tolist()}")
+        for name in ("composite",) + VARIANTS:
+            if name == "composite" and rule != "fixed":
+                continue
+            lam = closed_loop_eigenvalues(s, specs[name], settle=1.0)
+            print(f"  {name:26s} {', '.join(dominant_modes(lam, 2))}")
+    s = dataclasses.replace(nominal, identification=rules["vibration-to-noise"])
+    rt = runtime_for(s)
+    sf, nom, th0 = rt.identification().shaping, rt.nominal, rt.ref[0, 0]
+    c = sf.coupled
+    G = np.linalg.inv(nom.link_inertia(th0) + np.diag(nom.J_m))    # a constant motor torque's rigid effect
+    print(f"static gain Lambda_b^-1 B = {np.linalg.solve(c.Lambda_b, c.B).round(3).tolist()}, "
+          f"(J_l + J_m)^-1 = {G.round(3).tolist()}")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "identify.json"
+        fixed = CoupledShapingFilter(c.Lambda_b, c.Lambda_a, c.Lambda_b @ G, c.Q)
+        path.write_text(json.dumps(dataclasses.replace(sf, coupled=fixed).to_dict()))
+        for name in VARIANTS[1:]:
+            p = specs[name].param_dict
+            for label, extra in (("identified B", {}), ("B = Lambda_b (J_l + J_m)^-1", {"shaping": str(path)})):
+                ep = run_episode(s, ControllerSpec("stochastic", {**p, **extra}), 0)
+                print(f"  {name}, {label}: RMS error {ep.metrics['rms_error']:.4f} rad")
+
+
+if __name__ == "__main__":
+    main()
