@@ -7,7 +7,8 @@ For the `two-link` suite's nominal scenario, under the identification rules ``fi
 coupled fit's modes, and the dominant closed-loop eigenvalues at rest (flexbench.analysis) of the
 composite controller and of the suite's stochastic variants; then the static gain of the identified
 coupled filter against the rigid effect of a constant motor torque, and one 5 s episode (seed 0) with
-the identified B and with ``B = Lambda_b (J_l + J_m)^-1``. Used in docs/paper.md ("The scheme on n
+the identified B and with ``B = Lambda_b (J_l + J_m)^-1``; first, the blow the rule sizes on the
+single link. Used in docs/paper.md and docs/identification.md ("The scheme on n
 links").
 """
 
@@ -23,13 +24,27 @@ import numpy as np
 from flexbench.analysis import closed_loop_eigenvalues, dominant_modes
 from flexbench.estimation.shaping import CoupledShapingFilter
 from flexbench.harness import run_episode, runtime_for
-from flexbench.identify import IdentificationSpec
+from flexbench.identify import IdentificationSpec, _rigid_cutoff, size_impulses
 from flexbench.scenario import ControllerSpec, load_suite
 
 VARIANTS = ("stochastic", "stochastic-coupled", "stochastic-coupled-modal")
 
 
+def single_link_blow() -> None:
+    """The blow the rule sizes on the `paper` suite's single link, and the ratio of the paper's 0.05 N m s."""
+    s = next(x for x in load_suite(Path(__file__).with_name("paper.toml")).scenarios if x.name == "nominal")
+    rt = runtime_for(s)
+    th0 = rt.ref[0, 0]
+    cutoff = _rigid_cutoff(rt.nominal, th0, rt.nominal.gravity(th0))
+    sigma = s.measurement.std_by_channel["theta"]
+    hammer, _ = size_impulses(IdentificationSpec(impulse_rule="vibration-to-noise"), rt.nominal, th0, sigma, cutoff,
+                              s.control_period)
+    print(f"single link (paper nominal): the rule's blow {hammer[0]:.4f} N m s; 0.05 N m s gives a ratio of "
+          f"{100 * 0.05 / hammer[0]:.1f}")
+
+
 def main() -> None:
+    single_link_blow()
     suite = load_suite(Path(__file__).with_name("two-link.toml"))
     specs = {c.name: c for c in suite.controllers}
     nominal = next(s for s in suite.scenarios if s.name == "nominal")
