@@ -80,6 +80,17 @@ def main() -> None:
             for label, extra in (("identified B", {}), ("B = Lambda_b (J_l + J_m)^-1", {"shaping": str(path)})):
                 ep = run_episode(s, ControllerSpec("stochastic", {**p, **extra}), 0)
                 print(f"  {name}, {label}: RMS error {ep.metrics['rms_error']:.4f} rad")
+                if name == "stochastic-coupled" and not extra:
+                    time_series(ep)
+
+
+def time_series(ep) -> None:
+    """The tracking error every 0.5 s and the EKF's largest error in theta over the episode."""
+    est = np.abs(ep.theta - ep.telemetry["theta_hat"]).max()
+    print(f"    largest |theta - theta_hat| {est:.2e} rad; e(t) (rad):")
+    for t in np.arange(0.5, ep.t[-1] + 1e-9, 0.5):
+        k = int(np.argmin(np.abs(ep.t - t)))
+        print(f"    t = {t:3.1f} s: e = {np.round(ep.e[k], 3).tolist()}")
 
 
 if __name__ == "__main__":
