@@ -12,7 +12,7 @@ from flexbench.harness import run_episode
 from flexbench.identify import IdentificationSpec
 from flexbench.scenario import ControllerSpec, load_suite
 
-SUITE = load_suite("benchmarks/two-link.toml")
+SUITE = load_suite("two-link")
 NOMINAL = next(s for s in SUITE.scenarios if s.name == "nominal")
 SIZED = dataclasses.replace(NOMINAL, identification=IdentificationSpec(impulse_rule="vibration-to-noise"))
 
@@ -52,7 +52,7 @@ def test_stochastic_tracks_within_twice_the_composite(rms):
 def test_single_link_episode_is_the_same_in_both_forms():
     """One joint: the coupled and the per-joint forms are one model, so the episodes agree (to rounding:
     the coupled form's initial covariance comes from a Lyapunov solver, the per-joint one in closed form)."""
-    paper = load_suite("benchmarks/paper.toml")
+    paper = load_suite("paper")
     s = dataclasses.replace(next(x for x in paper.scenarios if x.name == "nominal"), duration=1.0,
                             identification=IdentificationSpec(duration=20.0))
     base = dict(next(c for c in paper.controllers if c.name == "stochastic").params)
