@@ -1,4 +1,4 @@
-"""The ``flexbench`` command line: list, run, view, identify, report, compare.
+"""The ``flexbench`` command line: list, run, tune, view, identify, report, compare.
 
 Only this module prints for the user and exits. Exit codes:
 
@@ -6,7 +6,8 @@ Only this module prints for the user and exits. Exit codes:
 * 2 — bad input or refused (a file, key, value, controller name, import path, output directory in
   use or not a run directory): one line on stderr naming it and what is allowed, nothing written;
 * 3 — ``run``: the results are complete but some episodes did not finish ``ok`` (diverged, error,
-  timeout; the table lists them) — also when every episode failed; ``compare --fail-on-regression``:
+  timeout; the table lists them) — also when every episode failed; ``tune``: the tuning is complete
+  but no trial of some controller finished all its episodes ok; ``compare --fail-on-regression``:
   a significant regression;
 * 130 — interrupted (Ctrl-C, SIGTERM): the finished episodes are kept (``--resume``).
 """
@@ -83,6 +84,27 @@ def _parser() -> argparse.ArgumentParser:
                    help="skip report.md and the figures (`flexbench report DIR` makes them later)")
     r.add_argument("--decimate", type=_positive_int, default=1,
                    help="keep every k-th sample of the time series in the recording (default 1: all)")
+    r.add_argument("--params", action="append", default=[], metavar="FILE",
+                   help="a file of [params.<controller>] tables (e.g. a tune's tuned.toml) over the suite's "
+                        "[params]; repeatable, later ones win")
+    r.add_argument("--param", action="append", default=[], metavar="CONTROLLER.KEY=VALUE",
+                   help="one parameter over everything else, the value a TOML value (stochastic.q_scale=10, "
+                        "pd-gravity.kp=[200,50]); repeatable")
+    t = sub.add_parser("tune", help="tune controllers with the same Optuna budget each (docs/tuning.md)")
+    t.add_argument("suite", help="built-in suite name or path to a suite .toml (its [tune] table: docs/tuning.md)")
+    t.add_argument("--trials", type=_positive_int, required=True, help="trials per controller (the equal budget)")
+    t.add_argument("--out", help="tune directory (default: results/<suite>-tune)")
+    t.add_argument("--controllers", help="comma-separated controllers to tune (default: the suite's)")
+    t.add_argument("--seed", type=_nonnegative_int,
+                   help="suite seed (the sampler's seed and the training seeds derive from it)")
+    t.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1,
+                   help="worker processes (default: all cores); the result does not depend on it")
+    t.add_argument("--executor", default="process", help="process (default), serial or ray")
+    t.add_argument("--address", help="address of an existing Ray cluster (with --executor ray)")
+    t.add_argument("--episode-timeout", type=_positive_float, metavar="SECONDS",
+                   help="wall-clock limit of one episode (default: the suite's episode_timeout, else 600 s)")
+    t.add_argument("--resume", action="store_true",
+                   help="continue the tuning in --out (the same command; other settings are refused)")
     v = sub.add_parser("view", help="open a run directory or .rrd file in the Rerun viewer")
     v.add_argument("path", help="run directory or .rrd file")
     v.add_argument("--scenario", help="only this scenario (writes DIR/<suite>.<scenario>.rrd and opens it)")
@@ -194,20 +216,26 @@ def _print_table(rows) -> None:
             print(f"  ... and {len(failed) - 20} more (results.csv, columns status and message)")
 
 
+def _controllers_option(text: str | None) -> list[str] | None:
+    if text is None:
+        return None
+    controllers = [c.strip() for c in text.split(",") if c.strip()]
+    if not controllers:
+        raise _Usage("--controllers: give at least one controller name")
+    return controllers
+
+
 def _cmd_run(args) -> int:
     from .executors import EXECUTORS
     from .runner import run_suite
     from .scenario import check_name, load_suite
 
-    controllers = None
-    if args.controllers is not None:
-        controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
-        if not controllers:
-            raise _Usage("--controllers: give at least one controller name")
+    controllers = _controllers_option(args.controllers)
     if args.executor not in EXECUTORS:
         raise _Usage(f"--executor {args.executor!r}: allowed: {', '.join(EXECUTORS)}")
     suite = load_suite(args.suite, seed=args.seed, controllers=controllers,
-                       max_episodes=None if args.yes else args.max_episodes)
+                       max_episodes=None if args.yes else args.max_episodes, params_files=args.params,
+                       param_overrides=args.param)
     out = Path(args.resume or args.out or Path("results") / check_name(suite.name, "suite name"))
     t0 = time.perf_counter()
     banner = (f"suite {suite.name}: {len(suite.scenarios)} scenario(s) x {len(suite.controllers)} controller(s) x "
@@ -239,6 +267,79 @@ def _cmd_run(args) -> int:
           + ", ".join(str(out / f) for f in files if (out / f).exists()))
     if res.n_failed:
         print(f"{res.n_failed} of {len(res.rows)} episodes did not finish ok: exit code {EXIT_FAILED_EPISODES}",
+              file=sys.stderr)
+        return EXIT_FAILED_EPISODES
+    return EXIT_OK
+
+
+class _TuneProgress:
+    """The tuner's progress: a line per controller's trials and best value, redrawn on a terminal,
+    printed now and then otherwise."""
+
+    def __init__(self, stream=None, every: float = 10.0) -> None:
+        self.stream = stream if stream is not None else sys.stderr
+        self.tty = self.stream.isatty()
+        self.every = every
+        self.last = -1e9
+
+    def __call__(self, p) -> None:
+        now = time.monotonic()
+        each = ", ".join(f"{c} {d}/{p.trials}" + (f" (best {b:.4g})" if b == b else "")
+                         for c, d, b in zip(p.controllers, p.done, p.best))
+        ep = f"; batch {p.batch}/{p.n_batches}: {p.episodes[0]}/{p.episodes[1]} episodes" if p.episodes[1] else ""
+        line = f"tune: {each}{ep}"
+        finished = all(d >= p.trials for d in p.done)
+        if self.tty:
+            self.stream.write(f"\r{line}\033[K" + ("\n" if finished else ""))
+            self.stream.flush()
+        elif now - self.last >= self.every or finished:
+            self.stream.write(line + "\n")
+            self.stream.flush()
+            self.last = now
+
+
+def _cmd_tune(args) -> int:
+    import shlex
+
+    from .executors import EXECUTORS
+    from .scenario import check_name
+    from .tune import plan_tuning, tune
+
+    controllers = _controllers_option(args.controllers)
+    if args.executor not in EXECUTORS:
+        raise _Usage(f"--executor {args.executor!r}: allowed: {', '.join(EXECUTORS)}")
+    plan = plan_tuning(args.suite, trials=args.trials, controllers=controllers, seed=args.seed)
+    out = Path(args.out or Path("results") / f"{check_name(plan.suite.name, 'suite name')}-tune")
+    command = "flexbench " + shlex.join(args.argv)
+    print(f"tune {plan.suite.name}: {', '.join(plan.controllers)}, {plan.trials} trials each (the same budget) "
+          f"on {len(plan.scenarios)} scenario(s) x {plan.settings.seeds} seed(s), batches of {plan.settings.batch}"
+          f" -> {out}", flush=True)
+    t0 = time.perf_counter()
+    try:
+        res = tune(plan, out, jobs=args.jobs, executor=args.executor, address=args.address, resume=args.resume,
+                   episode_timeout=args.episode_timeout, progress=_TuneProgress(), command=command)
+    except KeyboardInterrupt:
+        again = command if args.resume else f"{command} --resume"
+        print(f"\ninterrupted: the finished trials are in {out / 'study.journal'}; continue with `{again}`",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+    print(f"{'controller':20s} {'trials':>6s} {'best':>6s} {'objective':>10s} {'trial 0':>10s} {'failed':>6s} "
+          f"{'invalid':>7s}")
+    hopeless = []
+    for c in plan.controllers:
+        trials = res.trials[c]
+        best = res.best(c)
+        if best.status != "ok":
+            hopeless.append(c)
+        print(f"{c:20s} {len(trials):>6d} {best.number:>6d} {best.value:>10.4g} {trials[0].value:>10.4g} "
+              f"{sum(t.status == 'failed' for t in trials):>6d} {sum(t.status == 'invalid' for t in trials):>7d}")
+    print(f"(objective: mean over {plan.objective.n_episodes} training episodes of rms_error"
+          + (f" + {plan.objective.torque_weight:g} x rms_torque" if plan.objective.torque_weight else "")
+          + f", rad; a failed episode costs {plan.objective.penalty:g})")
+    print(f"\ntuned in {time.perf_counter() - t0:.1f} s; wrote " + ", ".join(str(p) for p in res.files
+                                                                          if p.suffix in (".toml", ".json", ".png")))
+    if hopeless:
+        print(f"no trial of {', '.join(hopeless)} finished all its episodes ok: exit code {EXIT_FAILED_EPISODES}",
               file=sys.stderr)
         return EXIT_FAILED_EPISODES
     return EXIT_OK
@@ -327,7 +428,7 @@ class _Usage(FlexbenchError):
     pass
 
 
-_COMMANDS = {"list": _cmd_list, "run": _cmd_run, "view": _cmd_view, "identify": _cmd_identify,
+_COMMANDS = {"list": _cmd_list, "run": _cmd_run, "tune": _cmd_tune, "view": _cmd_view, "identify": _cmd_identify,
              "report": _cmd_report, "compare": _cmd_compare}
 
 
@@ -337,7 +438,8 @@ def main(argv: list[str] | None = None) -> int:
         args = _parser().parse_args(argv)
     except SystemExit as exc:           # usage errors (one line, exit 2) and --help (exit 0)
         return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
-    restore = interrupts.install() if args.command in ("run",) else (lambda: None)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
+    restore = interrupts.install() if args.command in ("run", "tune") else (lambda: None)
     try:
         return _COMMANDS[args.command](args)
     except FlexbenchError as exc:

@@ -24,8 +24,11 @@ A suite file::
     measurement = { channels = ["theta"], noise_std = 1e-4 }
     identification = { ... }            # the hammer test (flexbench.identify.IdentificationSpec)
 
+    params_files = ["tuned.toml"]       # optional: [params.*] tables under this file's own [params]
     [params.slow]                       # controller parameters (the controller's Params dataclass)
-    lp = 16.0
+    lp = 16.0                           # (precedence of all sources: flexbench.paramsources)
+
+    [tune]                              # optional: read by ``flexbench tune`` (flexbench.tune)
 
     [[scenario]]                        # one table per scenario; keys as in [defaults]
     name = "nominal"
@@ -47,6 +50,7 @@ import math
 import os
 import re
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -61,6 +65,7 @@ from .errors import FlexbenchError, ScenarioError, describe, reraise_interrupt
 from .disturbance import DisturbanceSpec
 from .identify import IdentificationSpec
 from .measurement import MeasurementSpec
+from .paramsources import ParamSource, merge_params, parse_param_option, read_params_file
 from .reference import Reference, ReferenceSpec, reference_from_mapping
 
 __all__ = ["Scenario", "ControllerSpec", "Suite", "load_suite", "builtin_suites", "episode_seeds", "scenario_from_dict",
@@ -71,7 +76,7 @@ SCENARIO_KEYS = ("name", "model", "duration", "control_period", "timestep", "del
                  "theta_bound", "plant", "nominal", "reference", "measurement", "identification", "disturbance",
                  "family")
 SUITE_KEYS = ("name", "description", "seed", "seeds", "controllers", "report", "defaults", "params",
-              "variants", "sweep", "scenario", "episode_timeout")
+              "variants", "sweep", "scenario", "episode_timeout", "params_files", "tune")
 
 #: Names given by the user that become file and entity names (suite, scenarios, variant labels):
 #: a letter or digit, then letters, digits and ``_ . + -``, at most 64 characters.
@@ -605,7 +610,8 @@ def _apply_point(raw: dict, point, where: str) -> dict:
 
 
 def load_suite(name_or_path: str, *, seed: int | None = None, controllers: list[str] | None = None,
-               max_episodes: int | None = None) -> Suite:
+               max_episodes: int | None = None, params_files: Sequence[str | Path] = (),
+               param_overrides: Sequence[str] = ()) -> Suite:
     """Read, resolve and validate a suite (a built-in name or a TOML path).
 
     Parameters
@@ -617,6 +623,11 @@ def load_suite(name_or_path: str, *, seed: int | None = None, controllers: list[
         Overrides the suite's controller list (names, import paths or entry points).
     max_episodes : int, optional
         Refuse a suite of more episodes, counted before any scenario is built (``--max-episodes``).
+    params_files : sequence of path, optional
+        Parameters files over the suite's ``[params]`` (``--params``, relative to the working directory).
+    param_overrides : sequence of str, optional
+        ``controller.key=value`` options over everything else (``--param``; the value a TOML value).
+        The precedence of all the sources: :mod:`flexbench.paramsources`.
     """
     from .controllers.base import make_controller  # the registry imports the nominal model
 
@@ -698,17 +709,15 @@ def load_suite(name_or_path: str, *, seed: int | None = None, controllers: list[
         check_name(label, f"{where}: variants label")
         if not isinstance(target, str):
             raise ScenarioError(f"{where}: variants.{label} = {target!r}: must name the controller it runs")
-    for key in params:
-        if key not in names_c and controllers is None:
-            raise ScenarioError(f"{where}: [params.{key}] names no controller of the suite "
-                                f"({', '.join(names_c)})")
+    for key, p in params.items():
+        if not isinstance(p, dict):
+            raise ScenarioError(f"{where}: params.{key}: expected a table")
+    merged = merge_params([(c, variants.get(c, "")) for c in names_c],
+                          _param_sources(data, where, base, params, params_files, param_overrides),
+                          narrowed=controllers is not None, where=where)
     specs = []
     for c in names_c:
-        p = params.get(c, {})
-        if not isinstance(p, dict):
-            raise ScenarioError(f"{where}: params.{c}: expected a table")
-        p = {k: (_resolve_path(v, base) if k == "shaping" and isinstance(v, str) and v.endswith(".json") else v)
-             for k, v in p.items()}
+        p = merged[c]
         target = variants.get(c, "")
         try:
             # The name, the parameters and the input files they name, now, before anything runs.
@@ -724,6 +733,19 @@ def load_suite(name_or_path: str, *, seed: int | None = None, controllers: list[
                  seed=int(seed if seed is not None else data.get("seed", 0)),
                  seeds=int(data.get("seeds", 1)), report=report,
                  episode_timeout=None if timeout is None else float(timeout))
+
+
+def _param_sources(data: dict, where: str, base: Path, params: dict, params_files: Sequence[str | Path],
+                   param_overrides: Sequence[str]) -> list[ParamSource]:
+    """The suite's ``params_files``, its ``[params]``, then ``--params`` and ``--param`` (lowest first)."""
+    files = data.get("params_files", [])
+    if not isinstance(files, list) or not all(isinstance(f, str) and f for f in files):
+        raise ScenarioError(f"{where}: params_files must be a list of paths (relative to the suite file)")
+    sources = [read_params_file(_resolve_path(f, base), f"{where}: params_files {f}") for f in files]
+    sources.append(ParamSource(where, params, base))
+    sources += [read_params_file(f, f"--params {f}") for f in params_files]
+    sources += [parse_param_option(t) for t in param_overrides]
+    return sources
 
 
 class FrozenTable(tuple):

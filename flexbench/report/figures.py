@@ -32,7 +32,8 @@ from .labels import FAILED, axis_label, axis_symbol, metric_label, plain
 
 __all__ = ["Drawn", "save", "tracking_figure", "torque_figure", "robustness_figures", "iter_robustness_figures",
            "heatmap_figure",
-           "spectrum_figure", "model_spectrum_figure", "identification_figures", "FORMATS", "PLANT_COLOR", "TEXT_WIDTH",
+           "spectrum_figure", "model_spectrum_figure", "identification_figures", "convergence_figure", "FORMATS",
+           "PLANT_COLOR", "TEXT_WIDTH",
            "COLUMN_WIDTH"]
 
 #: Width of a figure across both columns / one column of a paper (in).
@@ -581,3 +582,36 @@ def identification_figures(result, out: Path | None = None, prefix: str = "", wh
         return drawn
     return [save(d, out)[0] for d in drawn]
 
+
+def convergence_figure(values: dict[str, Sequence[float]], trials: int, name: str = "convergence") -> Drawn:
+    """The tuner's convergence: the best objective so far against the trial number, one line per
+    controller (``flexbench tune``).
+
+    Parameters
+    ----------
+    values : dict
+        ``{controller: objective of trials 0, 1, ...}`` (rad), in the order of the suite.
+    trials : int
+        The budget per controller (the x axis runs to it).
+    name : str
+        File stem.
+    """
+    best = {c: np.minimum.accumulate(np.asarray(v, dtype=float)) for c, v in values.items() if len(v)}
+    finite = [float(x) for b in best.values() for x in b if np.isfinite(x) and x > 0]
+    log = _spread(finite) > _LOG_SPREAD if finite else False
+    with _style() as plt:
+        fig, ax = plt.subplots(figsize=(COLUMN_WIDTH, 2.4))
+        for c, b in best.items():
+            line, = ax.step(np.arange(1, len(b) + 1), b, where="post", color=controller_color(c), label=c)
+            line.set_gid(f"controller:{c}")
+        if log:
+            ax.set_yscale("log")
+        ax.set_xlim(1, max(trials, 2))
+        ax.set_xlabel("trials evaluated")
+        ax.set_ylabel("best objective so far (rad)")
+        ax.set_title(f"{trials} trials per controller")
+        if best:
+            ax.legend(loc="upper right")
+    caption = (f"Best objective so far against the trial number, {trials} trials per controller (the same "
+               "budget for each; lower is better).")
+    return Drawn(name, fig, caption)

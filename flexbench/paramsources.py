@@ -1,0 +1,199 @@
+"""Where a controller's parameters come from, and which source wins.
+
+A controller's parameters are merged from these sources, lowest precedence first (a later source
+sets a key again, keys it does not set stay):
+
+1. the ``Params`` dataclass defaults;
+2. the files of the suite key ``params_files`` (paths relative to the suite file), in their order;
+3. the suite's own ``[params.<controller>]`` tables;
+4. ``flexbench run --params FILE`` files, in their order;
+5. ``flexbench run --param controller.key=value`` options, in their order.
+
+A parameters file holds ``[params.<controller>]`` tables only (``flexbench tune`` writes one:
+``tuned.toml``). The merged parameters are validated once, by the controller's ``Params``; when they
+are invalid the error names the first source, in the order above, after which they are invalid
+(the command-line option, or the file and its table), so a bad value is reported where it was written.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import FlexbenchError, ScenarioError, describe, reraise_interrupt
+
+__all__ = ["ParamSource", "read_params_file", "parse_param_option", "merge_params"]
+
+
+@dataclass(frozen=True)
+class ParamSource:
+    """One source of controller parameters.
+
+    Attributes
+    ----------
+    where : str
+        How messages name it (``"--params tuned.toml"``, ``"--param slow.lp=16"``, the suite file).
+    tables : mapping
+        ``{controller name: {key: value}}``, TOML values.
+    base : Path
+        Directory that relative file paths among the values (``shaping = "x.json"``) resolve against.
+    strict : bool
+        A table for a controller that the run does not have is an error even when ``--controllers``
+        narrowed the list (command-line ``--param`` options); otherwise it is an error only when the
+        suite's own controller list is run.
+    """
+
+    where: str
+    tables: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    base: Path = Path(".")
+    strict: bool = False
+
+
+def _read_toml(path: Path, where: str) -> dict:
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ScenarioError(f"{where}: file not found") from None
+    except IsADirectoryError:
+        raise ScenarioError(f"{where}: is a directory, not a parameters file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{where}: TOML syntax error: {' '.join(str(exc).split())}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{where}: not a UTF-8 text file") from None
+    except OSError as exc:
+        raise ScenarioError(f"{where}: cannot read ({exc.strerror})") from None
+
+
+def read_params_file(path: str | Path, where: str) -> ParamSource:
+    """The ``[params.<controller>]`` tables of a parameters file (nothing else is allowed in it).
+
+    Parameters
+    ----------
+    path : str or Path
+    where : str
+        How messages name the file, e.g. ``"--params results/tune/tuned.toml"``.
+    """
+    path = Path(path)
+    data = _read_toml(path, where)
+    unknown = [k for k in data if k != "params"]
+    if unknown:
+        raise ScenarioError(f"{where}: unknown key {unknown[0]!r}; a parameters file holds [params.<controller>] "
+                            "tables only")
+    params = data.get("params", {})
+    if not isinstance(params, dict):
+        raise ScenarioError(f"{where}: params must be a table of [params.<controller>] tables")
+    for name, table in params.items():
+        if not isinstance(table, dict):
+            raise ScenarioError(f"{where}: params.{name}: expected a table, got {type(table).__name__}")
+    return ParamSource(where, params, path.parent)
+
+
+_PARAM_FORMAT = ("expected controller.key=value, the value a TOML value (e.g. stochastic.q_scale=10, "
+                 "pd-gravity.kp=[200,50], composite.measure='\"theta\"')")
+
+
+def parse_param_option(text: str) -> ParamSource:
+    """A ``--param controller.key=value`` option: the value is read as a TOML value.
+
+    The controller is everything before the last ``.`` of the left side (so an import path
+    ``pkg.mod:Cls.key=1`` works); strings need TOML quotes (``composite.measure="theta"``).
+    """
+    where = f"--param {text}"
+    name, sep, raw = text.partition("=")
+    controller, dot, key = name.strip().rpartition(".")
+    if not sep or not dot or not controller.strip() or not key.strip():
+        raise ScenarioError(f"{where}: {_PARAM_FORMAT}")
+    try:
+        parsed = tomllib.loads(f"value = {raw.strip()}")
+    except tomllib.TOMLDecodeError:
+        parsed = {}
+    if set(parsed) != {"value"} or not raw.strip():
+        raise ScenarioError(f"{where}: {raw.strip()!r} is not a TOML value (numbers as 10 or 1e-3, lists as "
+                            "[200,50], true/false, strings in double quotes: composite.measure='\"theta\"')")
+    return ParamSource(where, {controller.strip(): {key.strip(): parsed["value"]}}, Path("."), strict=True)
+
+
+def _resolve(values: Mapping[str, Any], base: Path) -> dict[str, Any]:
+    """File paths among the values (a ``shaping`` JSON file) made relative to the source's directory."""
+    out = dict(values)
+    v = out.get("shaping")
+    if isinstance(v, str) and v.endswith(".json") and not Path(v).is_absolute():
+        out["shaping"] = str(base / v)
+    return out
+
+
+def merge_params(controllers: Sequence[tuple[str, str]], sources: Sequence[ParamSource], *,
+                 narrowed: bool = False, where: str = "") -> dict[str, dict[str, Any]]:
+    """Each controller's parameters merged from ``sources`` (lowest precedence first) and validated.
+
+    Parameters
+    ----------
+    controllers : sequence of (name, target)
+        The run's controllers: the name in the results and the controller it runs (registry name,
+        import path or entry point).
+    sources : sequence of ParamSource
+        In precedence order, lowest first.
+    narrowed : bool
+        Whether the controller list was given on the command line (``--controllers``): then a
+        non-strict source may hold tables for other controllers of its suite.
+    where : str
+        Prefix of the message when a controller itself cannot be found (the suite file).
+
+    Returns
+    -------
+    dict
+        ``{name: {key: value}}`` for every controller (plain TOML values).
+
+    Raises
+    ------
+    FlexbenchError
+        A table naming no controller of the run, or parameters that the controller's ``Params``
+        rejects; the message starts with the source that made them invalid.
+    """
+    from .controllers.base import make_controller, resolve_controller  # the registry imports the nominal model
+
+    names = [n for n, _ in controllers]
+    for name, target in controllers:
+        try:
+            resolve_controller(target or name)
+        except FlexbenchError as exc:
+            raise type(exc)(f"{where}: {exc}" if where else str(exc)) from None
+    for src in sources:
+        for name in src.tables:
+            if name not in names and (src.strict or not narrowed):
+                raise ScenarioError(f"{src.where}: [params.{name}] names no controller of the suite "
+                                    f"({', '.join(names)})" if not src.strict else
+                                    f"{src.where}: unknown controller {name!r}; the run's controllers: "
+                                    f"{', '.join(names)}")
+    out: dict[str, dict[str, Any]] = {}
+    for name, target in controllers:
+        merged: dict[str, Any] = {}
+        steps: list[tuple[str, dict[str, Any]]] = []
+        for src in sources:
+            if name in src.tables:
+                merged.update(_resolve(src.tables[name], src.base))
+                steps.append((src.where, dict(merged)))
+        if steps:
+            try:
+                make_controller(target or name, merged)
+            except FlexbenchError:
+                _blame(target or name, steps)
+        out[name] = merged
+    return out
+
+
+def _blame(target: str, steps: list[tuple[str, dict[str, Any]]]) -> None:
+    """Raise the error of the first source after which the merged parameters are invalid."""
+    from .controllers.base import make_controller
+
+    for where, values in steps:
+        try:
+            make_controller(target, values)
+        except FlexbenchError as exc:
+            raise type(exc)(f"{where}: {exc}") from None
+        except BaseException as exc:  # noqa: BLE001  (a plug-in's Params may raise anything)
+            reraise_interrupt(exc)
+            raise ScenarioError(f"{where}: controller {target!r}: {describe(exc)}") from None

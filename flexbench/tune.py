@@ -1,0 +1,623 @@
+"""Equal-budget tuning of a suite's controllers with Optuna (``flexbench tune``; docs/tuning.md).
+
+Every controller gets the same number of trials, on the same training episodes (the suite's training
+scenarios x a fixed list of seeds: common random numbers), from a seeded TPE sampler:
+
+    suite + [tune] -> TunePlan (training scenarios, seeds, search spaces, objective)
+        batch b = trials b*k .. b*k+k-1 of every controller, asked from its study in trial-number
+              order (the sampler reseeded per trial from the suite seed and the trial number)
+            -> ONE suite with a ControllerSpec ``<controller>#<trial>`` per trial -> evaluate_suite
+            -> each trial's value (flexbench.tune_objective) told in trial-number order
+        -> tuned.toml, tune.json, convergence figure (flexbench.tune_output)
+
+The batch size k is a setting, not the number of workers, and a trial's parameters depend only on
+the trials before it and its number, so the study is the same for any ``--jobs`` and executor. The
+studies live in ``DIR/study.journal`` (Optuna's journal storage), written as the trials are asked and
+told, so ``--resume`` continues an interrupted tuning: the trials of the unfinished batch that were
+asked are evaluated again with their stored parameters, the rest of the batch is asked, and the
+final study equals an uninterrupted one. A resume with other settings is refused, naming what differs.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import interrupts
+from .controllers.base import make_controller
+from .errors import FlexbenchError, OutputError, ScenarioError
+from .rundir import RunDir
+from .scenario import ControllerSpec, Scenario, Suite, episode_seeds, load_suite
+from .tune_objective import Objective, TrialOutcome
+from .tune_space import SearchSpace, build_space
+
+__all__ = ["TuneSettings", "TunePlan", "TrialRecord", "TuneProgress", "TuneResult", "plan_tuning", "tune",
+           "read_study", "TUNE_KEYS", "STUDY_FILE"]
+
+#: The scalar keys of a suite's ``[tune]`` table (its sub-tables are ``[tune.<controller>]``).
+TUNE_KEYS = ("scenarios", "seeds", "seed", "batch", "startup_trials", "torque_weight", "try_base")
+#: The Optuna journal of the studies, in the tune directory.
+STUDY_FILE = "study.journal"
+#: Mixed into the suite seed to derive the seed of the training episodes, so that they differ from
+#: the episodes of ``flexbench run`` at any suite seed ("tune" in ASCII).
+_TRAIN_SALT = 0x74756E65
+
+
+@dataclass(frozen=True)
+class TuneSettings:
+    """The ``[tune]`` table of a suite.
+
+    Attributes
+    ----------
+    scenarios : tuple of str
+        The training scenarios (a swept scenario's base name selects all its points); empty: all.
+    seeds : int
+        Training episodes per scenario and trial (>= 1).
+    seed : int or None
+        Seed of the training episodes (their seeds are ``episode_seeds(seed, seeds)``); None: drawn
+        from the suite seed (SeedSequence([suite seed, 'tune'])), unlike the suite's own episodes.
+    batch : int
+        Trials asked, evaluated and told together, per controller (>= 1).
+    startup_trials : int
+        Trials sampled at random before TPE models the results (>= 0).
+    torque_weight : float
+        Weight of ``rms_torque`` in an episode's cost (rad / (N m), >= 0).
+    try_base : bool
+        Whether trial 0 is the suite's own parameters (where they lie inside the ranges).
+    tables : tuple of (controller, dict)
+        The ``[tune.<controller>]`` tables (flexbench.tune_space).
+    """
+
+    scenarios: tuple[str, ...] = ()
+    seeds: int = 3
+    seed: int | None = None
+    batch: int = 8
+    startup_trials: int = 10
+    torque_weight: float = 0.0
+    try_base: bool = True
+    tables: tuple[tuple[str, Any], ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        for key, low in (("seeds", 1), ("batch", 1), ("startup_trials", 0)):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int) or v < low or v > 10**6:
+                raise ScenarioError(f"{key} = {v!r}: must be an integer >= {low}")
+        if self.seed is not None and (isinstance(self.seed, bool) or not isinstance(self.seed, int)
+                                      or not 0 <= self.seed < 2**63):
+            raise ScenarioError(f"seed = {self.seed!r}: must be an integer >= 0")
+        w = self.torque_weight
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0):
+            raise ScenarioError(f"torque_weight = {w!r}: must be a number >= 0")
+        if not isinstance(self.try_base, bool):
+            raise ScenarioError(f"try_base = {self.try_base!r}: must be true or false")
+        if not all(isinstance(s, str) for s in self.scenarios):
+            raise ScenarioError(f"scenarios = {list(self.scenarios)!r}: must be a list of scenario names")
+
+    @classmethod
+    def from_table(cls, table: Any, controllers: Sequence[str], narrowed: bool, where: str) -> TuneSettings:
+        """Validate a ``[tune]`` table (``where`` names it in messages)."""
+        if not isinstance(table, dict):
+            raise ScenarioError(f"{where}: expected a table, got {type(table).__name__}")
+        kw: dict[str, Any] = {}
+        tables = []
+        for key, value in table.items():
+            if isinstance(value, dict):
+                if key not in controllers:
+                    if not narrowed:
+                        raise ScenarioError(f"{where}: [tune.{key}] names no controller of the suite "
+                                            f"({', '.join(controllers)})")
+                    continue
+                tables.append((key, value))
+            elif key in TUNE_KEYS:
+                kw[key] = value
+            else:
+                raise ScenarioError(f"{where}: unknown key {key!r}; allowed: {', '.join(TUNE_KEYS)}, and "
+                                    "[tune.<controller>] tables")
+        if "scenarios" in kw:
+            if not isinstance(kw["scenarios"], list) or not kw["scenarios"]:
+                raise ScenarioError(f"{where}: scenarios must be a non-empty list of scenario names")
+            kw["scenarios"] = tuple(kw["scenarios"])
+        if isinstance(kw.get("torque_weight"), int) and not isinstance(kw.get("torque_weight"), bool):
+            kw["torque_weight"] = float(kw["torque_weight"])
+        try:
+            return cls(tables=tuple(tables), **kw)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{where}: {exc}") from None
+
+    def table(self, controller: str) -> dict | None:
+        return dict(self.tables).get(controller)
+
+
+@dataclass(frozen=True)
+class TunePlan:
+    """Everything that decides a tuning, resolved and validated before anything runs.
+
+    Attributes
+    ----------
+    suite : Suite
+        The suite, with the tuned controllers (and their parameters: the base of every trial).
+    settings : TuneSettings
+    scenarios : tuple of Scenario
+        The training scenarios.
+    spaces : tuple of SearchSpace
+        One per tuned controller, in the order of ``suite.controllers``.
+    objective : Objective
+    trials : int
+        Trials per controller (the equal budget).
+    sampler_seed : int
+        Seed of the TPE sampler (the suite seed or ``--seed``).
+    train_seed : int
+        Seed the training episodes' seeds derive from.
+    """
+
+    suite: Suite
+    settings: TuneSettings
+    scenarios: tuple[Scenario, ...]
+    spaces: tuple[SearchSpace, ...]
+    objective: Objective
+    trials: int
+    sampler_seed: int
+    train_seed: int
+
+    @property
+    def controllers(self) -> list[str]:
+        return [s.controller for s in self.spaces]
+
+    @property
+    def seeds(self) -> list[int]:
+        """The training episodes' seeds (the same for every trial and scenario)."""
+        return episode_seeds(self.train_seed, self.settings.seeds)
+
+    @property
+    def n_batches(self) -> int:
+        return math.ceil(self.trials / self.settings.batch)
+
+    def batch_suite(self, specs: Sequence[ControllerSpec]) -> Suite:
+        """The suite that evaluates ``specs`` on the training episodes."""
+        s = self.suite
+        return Suite(name=f"{s.name}-tune", description=s.description, source=s.source, scenarios=self.scenarios,
+                     controllers=tuple(specs), seed=self.train_seed, seeds=self.settings.seeds, report="generic",
+                     episode_timeout=s.episode_timeout)
+
+    def record(self) -> dict:
+        """What decides the studies, as plain data (stored with them; a resume must match it)."""
+        from .runner import suite_inputs
+
+        base = self.batch_suite(self.suite.controllers)
+        record = {
+            "controllers": self.controllers, "trials": self.trials, "seeds": self.seeds,
+            "scenarios": [s.name for s in self.scenarios], "inputs": suite_inputs(base),
+            "objective": self.objective.to_json(), "batch": self.settings.batch,
+            "sampler": {"name": "TPESampler", "seed": self.sampler_seed, "multivariate": True,
+                        "constant_liar": True, "startup_trials": self.settings.startup_trials},
+            "try_base": self.settings.try_base,
+            "spaces": {sp.controller: sp.to_json() for sp in self.spaces},
+        }
+        return json.loads(json.dumps(record, default=str))
+
+
+def _training_scenarios(suite: Suite, names: tuple[str, ...], where: str) -> tuple[Scenario, ...]:
+    if not names:
+        return suite.scenarios
+    out = []
+    for n in names:
+        chosen = [s for s in suite.scenarios if s.name == n or s.name.startswith(n + "[")]
+        if not chosen:
+            raise ScenarioError(f"{where}: scenarios: unknown scenario {n!r}; the suite's: "
+                                f"{', '.join(s.name for s in suite.scenarios)}")
+        out += [s for s in chosen if s not in out]
+    return tuple(out)
+
+
+def _derived_seed(seed: int, salt: int) -> int:
+    return int(np.random.SeedSequence([seed, salt]).generate_state(1, np.uint32)[0])
+
+
+def plan_tuning(suite_name_or_path: str, *, trials: int, controllers: list[str] | None = None,
+                seed: int | None = None) -> TunePlan:
+    """Load a suite and resolve its tuning (raises a one-line FlexbenchError on bad input).
+
+    Parameters
+    ----------
+    suite_name_or_path : str
+        A built-in suite name or a TOML file with (optionally) a ``[tune]`` table.
+    trials : int
+        Trials per controller (>= 1).
+    controllers : list of str, optional
+        The controllers to tune (default: the suite's).
+    seed : int, optional
+        Overrides the suite seed (``--seed``): the sampler's seed and the training seeds derive from it.
+    """
+    from .harness import runtime_for
+
+    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
+        raise ScenarioError(f"--trials {trials!r}: must be an integer >= 1")
+    suite = load_suite(suite_name_or_path, seed=seed, controllers=controllers)
+    where = f"{suite.source}: [tune]"
+    data = tomllib.loads(Path(suite.source).read_text(encoding="utf-8"))
+    names = [c.name for c in suite.controllers]
+    settings = TuneSettings.from_table(data.get("tune", {}), names, controllers is not None, where)
+    scenarios = _training_scenarios(suite, settings.scenarios, where)
+    joints = {runtime_for(s).plant_arm.n for s in scenarios}
+    if len(joints) > 1 and any("per_joint" in (t or {}) for _, t in settings.tables):
+        raise ScenarioError(f"{where}: per_joint needs training scenarios with one number of joints "
+                            f"(they have {sorted(joints)})")
+    spaces = tuple(build_space(spec, settings.table(spec.name), max(joints), f"{suite.source}: [tune.{spec.name}]")
+                   for spec in suite.controllers)
+    objective = Objective.for_scenarios(scenarios, settings.seeds, settings.torque_weight)
+    train_seed = settings.seed if settings.seed is not None else _derived_seed(suite.seed, _TRAIN_SALT)
+    return TunePlan(suite, settings, scenarios, spaces, objective, trials, suite.seed, train_seed)
+
+
+# -- the studies ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TrialRecord:
+    """One finished trial.
+
+    Attributes
+    ----------
+    number : int
+        Its number in the controller's study (from 0).
+    value : float
+        The objective.
+    status : str
+        ``ok``, ``failed`` or ``invalid`` (flexbench.tune_objective.TrialOutcome).
+    n_failed : int
+    message : str
+    params : dict
+        The controller's parameters of the trial (all of them: base, fixed and searched).
+    searched : dict
+        The values of the searched dimensions (``{name: number}``).
+    """
+
+    number: int
+    value: float
+    status: str
+    n_failed: int
+    message: str
+    params: dict
+    searched: dict
+
+
+@dataclass(frozen=True)
+class TuneProgress:
+    """Where a tuning is, for a progress display.
+
+    ``done[i]`` trials of ``controllers[i]`` are finished, the best with the value ``best[i]`` (NaN
+    before the first); batch ``batch`` of ``n_batches`` is running, ``episodes`` = (done, total) of its
+    episodes, ``failures`` of them did not finish ok.
+    """
+
+    controllers: tuple[str, ...]
+    done: tuple[int, ...]
+    best: tuple[float, ...]
+    trials: int
+    batch: int
+    n_batches: int
+    episodes: tuple[int, int] = (0, 0)
+    failures: int = 0
+
+
+@dataclass(frozen=True)
+class TuneResult:
+    """What :func:`tune` produced: every controller's trials (by number) and the files written."""
+
+    out: Path
+    plan: TunePlan
+    trials: dict[str, list[TrialRecord]]
+    files: list[Path]
+
+    def best(self, controller: str) -> TrialRecord:
+        """The best trial of ``controller`` (the lowest value; the lowest number among equals)."""
+        return min(self.trials[controller], key=lambda t: (t.value, t.number))
+
+
+class _HeldByRunDir:
+    """The journal's lock: the run directory's lock already makes this process its only writer."""
+
+    def acquire(self) -> bool:
+        return True
+
+    def release(self) -> None:
+        pass
+
+
+def _optuna():
+    try:
+        import optuna
+    except ImportError:  # pragma: no cover  (a dependency)
+        raise ScenarioError("flexbench tune needs Optuna: pip install 'optuna>=5.1,<6'") from None
+    return optuna
+
+
+def _storage(path: Path):
+    optuna = _optuna()
+    _drop_torn_line(path)
+    from optuna.storages.journal import JournalFileBackend
+
+    return optuna.storages.JournalStorage(JournalFileBackend(str(path), lock_obj=_HeldByRunDir()))
+
+
+def _drop_torn_line(path: Path) -> None:
+    """Cut a last line that a killed process left half-written (it would corrupt the next append)."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return
+    if data and not data.endswith(b"\n"):
+        with open(path, "r+b") as f:
+            f.truncate(data.rfind(b"\n") + 1)
+
+
+def _trial_sampler(plan: TunePlan, number: int):
+    """The sampler that asks trial ``number``: TPE, seeded from the plan's seed and the number alone
+    (so the trial's parameters depend on the study's history, never on when a process started)."""
+    optuna = _optuna()
+    return optuna.samplers.TPESampler(seed=_derived_seed(plan.sampler_seed, number),
+                                      n_startup_trials=plan.settings.startup_trials, multivariate=True,
+                                      constant_liar=True)
+
+
+def _study(storage, name: str, sampler=None):
+    optuna = _optuna()
+    return optuna.load_study(study_name=name, storage=storage,
+                             sampler=sampler or optuna.samplers.RandomSampler(seed=0))
+
+
+_SETTINGS_ATTR = "flexbench_settings"
+_WHAT = {"controllers": "the controllers differ", "trials": "the number of trials (--trials) differs",
+         "seeds": "the training seeds differ", "scenarios": "the training scenarios differ",
+         "inputs": "the suite differs", "objective": "the objective differs", "batch": "the batch size differs",
+         "sampler": "the sampler's settings differ", "try_base": "try_base differs",
+         "spaces": "the search spaces differ"}
+
+
+def _explain(old: dict, new: dict) -> str:
+    """What differs between the settings stored with a study and the plan's now."""
+    from .runner import _explain_mismatch
+
+    for key, what in _WHAT.items():
+        if old.get(key) == new.get(key):
+            continue
+        if key == "inputs":
+            detail = _explain_mismatch(old.get(key), new[key])
+            return f"{what} ({detail})" if detail else what
+        if key in ("controllers", "trials", "scenarios", "seeds", "batch"):
+            return f"{what}: {_short(old.get(key))} then, {_short(new.get(key))} now"
+        return what
+    return ""
+
+
+def _short(v: Any) -> str:
+    return ", ".join(map(str, v)) if isinstance(v, list) else str(v)
+
+
+def _open_studies(storage, plan: TunePlan, record: dict, resume: bool, option: str) -> None:
+    """Create the studies (a new tuning) or check them against the plan (``--resume``)."""
+    optuna = _optuna()
+    existing = {s.study_name: s for s in storage.get_all_studies()}
+    if resume:
+        extra = sorted(set(existing) - set(plan.controllers))
+        if extra:
+            raise ScenarioError(f"{option}: the tuning there has other controllers ({', '.join(sorted(existing))}"
+                                f"; now {', '.join(plan.controllers)}); tune into a new directory")
+        for s in existing.values():
+            old = s.user_attrs.get(_SETTINGS_ATTR)
+            if old is not None and old != record:
+                raise ScenarioError(f"{option}: refused: {_explain(old, record) or 'the settings differ'}; "
+                                    "repeat the command of that tuning, or tune into a new directory")
+    for space in plan.spaces:
+        name = space.controller
+        s = existing.get(name)
+        if s is not None and s.user_attrs.get(_SETTINGS_ATTR) is not None:
+            continue
+        if s is not None:          # created by a tuning that stopped before it was complete
+            optuna.delete_study(study_name=name, storage=storage)
+        study = optuna.create_study(study_name=name, storage=storage, direction="minimize",
+                                    sampler=optuna.samplers.RandomSampler(seed=0))
+        start = space.start() if plan.settings.try_base else {}
+        if start:
+            study.enqueue_trial(start)
+        study.set_user_attr(_SETTINGS_ATTR, record)
+
+
+def _record_of(trial) -> TrialRecord:
+    a = trial.user_attrs
+    return TrialRecord(trial.number, float(trial.value), a.get("status", "ok"), int(a.get("n_failed", 0)),
+                       a.get("message", ""), a.get("params", {}), dict(trial.params))
+
+
+def read_study(storage, plan: TunePlan) -> dict[str, list[TrialRecord]]:
+    """Every controller's finished trials, by number."""
+    optuna = _optuna()
+    out = {}
+    for name in plan.controllers:
+        trials = _study(storage, name).get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+        out[name] = [_record_of(t) for t in sorted(trials, key=lambda t: t.number)]
+    return out
+
+
+def _pending(storage, plan: TunePlan, space: SearchSpace, lo: int, hi: int) -> list:
+    """Trials ``lo .. hi-1`` of the controller's study that wait for their value: the ones asked
+    before an interruption, then the rest of the batch, asked now in trial-number order."""
+    optuna = _optuna()
+    TS = optuna.trial.TrialState
+    name = space.controller
+    trials = _study(storage, name).get_trials(deepcopy=False)
+    asked = [t for t in trials if t.state != TS.WAITING]
+    if any(t.state == TS.RUNNING and t.number < lo for t in asked):     # batches finish in order
+        raise OutputError(f"the study of {name!r} has an unfinished trial before batch {lo}..{hi - 1}; "
+                          "tune into a new directory")
+    distributions = space.distributions()
+    for number in range(len(asked), hi):
+        trial = _study(storage, name, _trial_sampler(plan, number)).ask(distributions)
+        if trial.number != number:
+            raise OutputError(f"the study of {name!r} asked trial {trial.number}, expected {number}")
+    trials = _study(storage, name).get_trials(deepcopy=False, states=(TS.RUNNING,))
+    return sorted((t for t in trials if lo <= t.number < hi), key=lambda t: t.number)
+
+
+def _tell(storage, name: str, number: int, outcome: TrialOutcome, params: dict) -> None:
+    study = _study(storage, name)
+    trial_id = storage.get_trial_id_from_study_id_trial_number(storage.get_study_id_from_name(name), number)
+    attrs = {"status": outcome.status, "n_failed": outcome.n_failed, "message": outcome.message,
+             "params": json.loads(json.dumps(params, default=str)), "costs": list(outcome.costs)}
+    for key, value in attrs.items():
+        storage.set_trial_user_attr(trial_id, key, value)
+    study.tell(number, outcome.value)
+
+
+def _label(controller: str, number: int) -> str:
+    return f"{controller}#{number}"
+
+
+class _Tracker:
+    """Trials finished and best value per controller, for the progress display."""
+
+    def __init__(self, plan: TunePlan, trials: dict[str, list[TrialRecord]],
+                 progress: Callable[[TuneProgress], None] | None) -> None:
+        self.plan = plan
+        self.progress = progress
+        self.done = {c: len(trials[c]) for c in plan.controllers}
+        self.best = {c: min((t.value for t in trials[c]), default=math.nan) for c in plan.controllers}
+        self.batch = 0
+
+    def told(self, controller: str, value: float) -> None:
+        self.done[controller] += 1
+        if not value >= self.best[controller]:        # also when best is NaN
+            self.best[controller] = value
+
+    def show(self, episodes: tuple[int, int] = (0, 0), failures: int = 0) -> None:
+        if self.progress is not None:
+            cs = tuple(self.plan.controllers)
+            self.progress(TuneProgress(cs, tuple(self.done[c] for c in cs), tuple(self.best[c] for c in cs),
+                                       self.plan.trials, self.batch + 1, self.plan.n_batches, episodes, failures))
+
+
+def _run_batch(storage, plan: TunePlan, batch: int, tracker: _Tracker, *, jobs: int, executor: str,
+               address: str | None, episode_timeout: float | None) -> None:
+    """Ask, evaluate (one suite) and tell batch ``batch`` of every controller's study."""
+    from .runner import evaluate_suite
+
+    k = plan.settings.batch
+    lo, hi = batch * k, min((batch + 1) * k, plan.trials)
+    work: list[tuple[SearchSpace, int, dict, TrialOutcome | None]] = []
+    for space in plan.spaces:
+        for trial in _pending(storage, plan, space, lo, hi):
+            params = space.params(trial.params)
+            invalid = None
+            try:
+                make_controller(space.target, params)
+            except FlexbenchError as exc:
+                invalid = plan.objective.invalid(" ".join(str(exc).split()))
+            work.append((space, trial.number, params, invalid))
+    if not work:
+        return
+    tracker.batch = batch
+    tracker.show()
+    specs = [ControllerSpec(_label(sp.controller, n), ControllerSpec("", p).params, sp.target)
+             for sp, n, p, invalid in work if invalid is None]
+    rows: dict[str, list[dict]] = {}
+    if specs:
+        def progress(done, total, failures, running=(0, 0.0)):
+            tracker.show((done, total), failures)
+
+        for row in evaluate_suite(plan.batch_suite(specs), jobs=jobs, executor=executor, address=address,
+                                  episode_timeout=episode_timeout, progress=progress):
+            rows.setdefault(row["controller"], []).append(row)
+    for space, number, params, invalid in work:
+        outcome = invalid or plan.objective.outcome(rows.get(_label(space.controller, number), []))
+        _tell(storage, space.controller, number, outcome, params)
+        tracker.told(space.controller, outcome.value)
+    tracker.show()
+
+
+def _identify_here(plan: TunePlan) -> None:
+    """Run the training scenarios' identification experiments in this process, once: local workers
+    forked later inherit the result instead of running the experiment again for every batch."""
+    from .harness import runtime_for
+
+    for s in plan.scenarios:
+        runtime_for(s).identification()
+
+
+def tune(plan: TunePlan, out: Path, *, jobs: int = 1, executor: str = "process", address: str | None = None,
+         resume: bool = False, episode_timeout: float | None = None,
+         progress: Callable[[TuneProgress], None] | None = None, command: str = "") -> TuneResult:
+    """Tune every controller of ``plan`` with the same budget and write the results to ``out``.
+
+    Parameters
+    ----------
+    plan : TunePlan
+        From :func:`plan_tuning`.
+    out : Path
+        The tune directory (a flexbench run directory of kind ``tune``): ``study.journal``,
+        ``tuned.toml``, ``tune.json``, ``convergence.png|svg|pdf``.
+    jobs, executor, address, episode_timeout
+        As for :func:`flexbench.runner.evaluate_suite`; they do not change the result.
+    resume : bool
+        Continue the tuning in ``out`` (the same plan, else refused).
+    progress : callable, optional
+        Called with a :class:`TuneProgress` as trials and episodes finish.
+    command : str
+        The command line, for the comments of ``tuned.toml``.
+
+    Raises
+    ------
+    KeyboardInterrupt
+        On the user's interrupt: the finished trials are in ``study.journal`` (``resume=True`` goes on).
+    """
+    from .executors import EXECUTORS, make_executor
+    from .tune_output import write_outputs
+
+    if executor not in EXECUTORS:
+        raise ScenarioError(f"--executor {executor!r}: allowed: {', '.join(EXECUTORS)}")
+    optuna = _optuna()
+    interrupts.clear()
+    record = plan.record()
+    out = Path(out)
+    with RunDir(out, "tune", "resume" if resume else "new", option=f"--out {out}") as rundir:
+        path = rundir.path / STUDY_FILE
+        if resume and not path.is_file():
+            raise OutputError(f"--out {out} --resume: no tuning to resume there (no {STUDY_FILE})")
+        verbosity = optuna.logging.get_verbosity()
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
+        held = None
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                storage = _storage(path) if resume else None
+                if resume:
+                    _open_studies(storage, plan, record, True, f"--out {out} --resume")
+                else:
+                    rundir.clear()
+                    rundir.record([STUDY_FILE])
+                    storage = _storage(path)
+                    _open_studies(storage, plan, record, False, f"--out {out}")
+                if executor == "ray":      # one Ray instance for all batches (else each batch starts one)
+                    held = make_executor(executor, jobs, address)
+                elif any(make_controller(c.target, c.param_dict).uses_identification()
+                         for c in plan.suite.controllers):
+                    _identify_here(plan)
+                tracker = _Tracker(plan, read_study(storage, plan), progress)
+                for b in range(plan.n_batches):
+                    _run_batch(storage, plan, b, tracker, jobs=jobs, executor=executor, address=address,
+                               episode_timeout=episode_timeout)
+                trials = read_study(storage, plan)
+        finally:
+            optuna.logging.set_verbosity(verbosity)
+            if held is not None:
+                held.close()
+        files = write_outputs(rundir.path, plan, trials, command)
+        rundir.record(files)
+    return TuneResult(out, plan, trials, files)
