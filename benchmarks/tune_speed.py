@@ -1,7 +1,7 @@
 """How long `flexbench tune` takes, and where the time goes (docs/performance.md, docs/tuning.md).
 
     python benchmarks/tune_speed.py                      # composite, 50 trials, --jobs 2
-    python benchmarks/tune_speed.py --controller stochastic --trials 50 --jobs 2
+    python benchmarks/tune_speed.py --controller stochastic --trials 50 --jobs 2 --out results/paper-tune-stochastic
 
 One controller of the `paper-tune` suite, N trials on the single link: 3 seeds x the nominal
 scenario of 5 s = 3 N episodes (goal for N = 50: under 3 minutes on 2 cores). The command runs in
@@ -32,6 +32,7 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=50)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--executor", default="process")
+    ap.add_argument("--out", help="keep the tune directory here (default: a temporary one, deleted)")
     args = ap.parse_args()
 
     import flexbench.runner as runner
@@ -68,7 +69,7 @@ def main() -> None:
     start = subprocess.run([sys.executable, "-c", "import flexbench.cli, flexbench.tune, optuna"], check=True)
     t_import = time.perf_counter() - t0
     with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "tune"
+        out = Path(args.out) if args.out else Path(tmp) / "tune"
         argv = ["tune", "paper-tune", "--controllers", args.controller, "--trials", str(args.trials),
                 "--jobs", str(args.jobs), "--executor", args.executor, "--out", str(out)]
         t0 = time.perf_counter()

@@ -84,12 +84,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="skip report.md and the figures (`flexbench report DIR` makes them later)")
     r.add_argument("--decimate", type=_positive_int, default=1,
                    help="keep every k-th sample of the time series in the recording (default 1: all)")
-    r.add_argument("--params", action="append", default=[], metavar="FILE",
-                   help="a file of [params.<controller>] tables (e.g. a tune's tuned.toml) over the suite's "
-                        "[params]; repeatable, later ones win")
-    r.add_argument("--param", action="append", default=[], metavar="CONTROLLER.KEY=VALUE",
-                   help="one parameter over everything else, the value a TOML value (stochastic.q_scale=10, "
-                        "pd-gravity.kp=[200,50]); repeatable")
+    _params_options(r)
     t = sub.add_parser("tune", help="tune controllers with the same Optuna budget each (docs/tuning.md)")
     t.add_argument("suite", help="built-in suite name or path to a suite .toml (its [tune] table: docs/tuning.md)")
     t.add_argument("--trials", type=_positive_int, required=True, help="trials per controller (the equal budget)")
@@ -105,6 +100,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="wall-clock limit of one episode (default: the suite's episode_timeout, else 600 s)")
     t.add_argument("--resume", action="store_true",
                    help="continue the tuning in --out (the same command; other settings are refused)")
+    _params_options(t)
     v = sub.add_parser("view", help="open a run directory or .rrd file in the Rerun viewer")
     v.add_argument("path", help="run directory or .rrd file")
     v.add_argument("--scenario", help="only this scenario (writes DIR/<suite>.<scenario>.rrd and opens it)")
@@ -216,6 +212,17 @@ def _print_table(rows) -> None:
             print(f"  ... and {len(failed) - 20} more (results.csv, columns status and message)")
 
 
+def _params_options(p: argparse.ArgumentParser) -> None:
+    """``--params FILE`` and ``--param CONTROLLER.KEY=VALUE`` (flexbench.paramsources), for every
+    command that loads a suite."""
+    p.add_argument("--params", action="append", default=[], metavar="FILE",
+                   help="a file of [params.<controller>] tables (e.g. a tune's tuned.toml) over the suite's "
+                        "[params]; repeatable, later ones win")
+    p.add_argument("--param", action="append", default=[], metavar="CONTROLLER.KEY=VALUE",
+                   help="one parameter over everything else, the value a TOML value (stochastic.q_scale=10, "
+                        "pd-gravity.kp=[200,50]); repeatable")
+
+
 def _controllers_option(text: str | None) -> list[str] | None:
     if text is None:
         return None
@@ -308,7 +315,8 @@ def _cmd_tune(args) -> int:
     controllers = _controllers_option(args.controllers)
     if args.executor not in EXECUTORS:
         raise _Usage(f"--executor {args.executor!r}: allowed: {', '.join(EXECUTORS)}")
-    plan = plan_tuning(args.suite, trials=args.trials, controllers=controllers, seed=args.seed)
+    plan = plan_tuning(args.suite, trials=args.trials, controllers=controllers, seed=args.seed,
+                       params_files=args.params, param_overrides=args.param)
     out = Path(args.out or Path("results") / f"{check_name(plan.suite.name, 'suite name')}-tune")
     command = "flexbench " + shlex.join(args.argv)
     print(f"tune {plan.suite.name}: {', '.join(plan.controllers)}, {plan.trials} trials each (the same budget) "

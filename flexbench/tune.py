@@ -222,7 +222,8 @@ def _derived_seed(seed: int, salt: int) -> int:
 
 
 def plan_tuning(suite_name_or_path: str, *, trials: int, controllers: list[str] | None = None,
-                seed: int | None = None) -> TunePlan:
+                seed: int | None = None, params_files: Sequence[str | Path] = (),
+                param_overrides: Sequence[str] = ()) -> TunePlan:
     """Load a suite and resolve its tuning (raises a one-line FlexbenchError on bad input).
 
     Parameters
@@ -235,12 +236,16 @@ def plan_tuning(suite_name_or_path: str, *, trials: int, controllers: list[str] 
         The controllers to tune (default: the suite's).
     seed : int, optional
         Overrides the suite seed (``--seed``): the sampler's seed and the training seeds derive from it.
+    params_files, param_overrides : sequence, optional
+        ``--params FILE`` and ``--param controller.key=value`` (flexbench.paramsources): the base of
+        every trial (and trial 0), as for :func:`flexbench.scenario.load_suite`.
     """
     from .harness import runtime_for
 
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
         raise ScenarioError(f"--trials {trials!r}: must be an integer >= 1")
-    suite = load_suite(suite_name_or_path, seed=seed, controllers=controllers)
+    suite = load_suite(suite_name_or_path, seed=seed, controllers=controllers, params_files=params_files,
+                       param_overrides=param_overrides)
     where = f"{suite.source}: [tune]"
     data = tomllib.loads(Path(suite.source).read_text(encoding="utf-8"))
     names = [c.name for c in suite.controllers]
