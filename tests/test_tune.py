@@ -453,3 +453,27 @@ def test_params_file_errors_name_the_file(tmp_path):
     # A bad value in a lower source that a higher one replaces is no error (lv: the suite's [params]).
     suite = load_suite(str(tmp_path / "s2.toml"), param_overrides=["slow.accel_noise=1e-4"])
     assert suite.controllers[0].param_dict == {"accel_noise": 1e-4, "lp": 16.0, "lv": 8.0}
+
+
+def test_a_controller_tuned_alone_has_the_study_it_has_among_others(reference_run, suite_file, tmp_path):
+    """Each controller's study depends on its own trials only: tuning it alone (e.g. one per tune
+    directory, then ``--params a/tuned.toml --params b/tuned.toml``) gives the same trials."""
+    alone = tune(plan_tuning(str(suite_file), trials=4, controllers=["slow"]), tmp_path / "alone", executor="serial")
+    assert study_of(alone)["slow"] == study_of(reference_run)["slow"][:4]
+
+
+def test_tune_takes_params_and_param_as_the_base_of_trial_0(suite_file, tmp_path, capsys):
+    over = tmp_path / "over.toml"
+    over.write_text("[params.slow]\nlp = 9.0\nlv = 3.0\n")
+    code = main(["tune", str(suite_file), "--controllers", "slow", "--trials", "1", "--executor", "serial",
+                 "--params", str(over), "--param", "slow.lv=4.5", "--out", str(tmp_path / "out")])
+    assert code == 0, capsys.readouterr().err
+    capsys.readouterr()
+    trial0 = json.loads((tmp_path / "out" / "tune.json").read_text())["controllers"]["slow"]["trials"][0]
+    assert trial0["searched"] == {"lp": 9.0, "lv": 4.5, "accel_noise": 1e-3}
+    assert "--params" in (tmp_path / "out" / "tuned.toml").read_text().splitlines()[2]    # the command
+    code = main(["tune", str(suite_file), "--controllers", "slow", "--trials", "1", "--param", "slow.lv=-1",
+                 "--out", str(tmp_path / "bad")])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and err.startswith("flexbench: error: --param slow.lv=-1")
+    assert not (tmp_path / "bad").exists()
