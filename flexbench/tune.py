@@ -43,7 +43,7 @@ __all__ = ["TuneSettings", "TunePlan", "TrialRecord", "TuneProgress", "TuneResul
            "read_study", "TUNE_KEYS", "STUDY_FILE"]
 
 #: The scalar keys of a suite's ``[tune]`` table (its sub-tables are ``[tune.<controller>]``).
-TUNE_KEYS = ("scenarios", "seeds", "seed", "batch", "startup_trials", "torque_weight", "try_base")
+TUNE_KEYS = ("scenarios", "families", "seeds", "seed", "batch", "startup_trials", "torque_weight", "try_base")
 #: The Optuna journal of the studies, in the tune directory.
 STUDY_FILE = "study.journal"
 #: Mixed into the suite seed to derive the seed of the training episodes, so that they differ from
@@ -58,7 +58,10 @@ class TuneSettings:
     Attributes
     ----------
     scenarios : tuple of str
-        The training scenarios (a swept scenario's base name selects all its points); empty: all.
+        The training scenarios by name (a swept scenario's base name selects all its points).
+    families : tuple of str
+        The training scenarios by ``family``; with ``scenarios``, the union. One of the two must be
+        given: tuning trains only on the scenarios declared for it, never on the evaluation's.
     seeds : int
         Training episodes per scenario and trial (>= 1).
     seed : int or None
@@ -77,6 +80,7 @@ class TuneSettings:
     """
 
     scenarios: tuple[str, ...] = ()
+    families: tuple[str, ...] = ()
     seeds: int = 3
     seed: int | None = None
     batch: int = 8
@@ -98,8 +102,9 @@ class TuneSettings:
             raise ScenarioError(f"torque_weight = {w!r}: must be a number >= 0")
         if not isinstance(self.try_base, bool):
             raise ScenarioError(f"try_base = {self.try_base!r}: must be true or false")
-        if not all(isinstance(s, str) for s in self.scenarios):
-            raise ScenarioError(f"scenarios = {list(self.scenarios)!r}: must be a list of scenario names")
+        for key in ("scenarios", "families"):
+            if not all(isinstance(s, str) for s in getattr(self, key)):
+                raise ScenarioError(f"{key} = {list(getattr(self, key))!r}: must be a list of names")
 
     @classmethod
     def from_table(cls, table: Any, controllers: Sequence[str], narrowed: bool, where: str) -> TuneSettings:
@@ -121,10 +126,15 @@ class TuneSettings:
             else:
                 raise ScenarioError(f"{where}: unknown key {key!r}; allowed: {', '.join(TUNE_KEYS)}, and "
                                     "[tune.<controller>] tables")
-        if "scenarios" in kw:
-            if not isinstance(kw["scenarios"], list) or not kw["scenarios"]:
-                raise ScenarioError(f"{where}: scenarios must be a non-empty list of scenario names")
-            kw["scenarios"] = tuple(kw["scenarios"])
+        for key in ("scenarios", "families"):
+            if key in kw:
+                if not isinstance(kw[key], list) or not kw[key]:
+                    raise ScenarioError(f"{where}: {key} must be a non-empty list of "
+                                        f"{'scenario names' if key == 'scenarios' else 'scenario families'}")
+                kw[key] = tuple(kw[key])
+        if not kw.get("scenarios") and not kw.get("families"):
+            raise ScenarioError(f"{where}: declare the training scenarios: scenarios = [\"<name>\", ...] or "
+                                "families = [\"<family>\", ...] (tuning never sees the others)")
         if isinstance(kw.get("torque_weight"), int) and not isinstance(kw.get("torque_weight"), bool):
             kw["torque_weight"] = float(kw["torque_weight"])
         try:
@@ -204,17 +214,17 @@ class TunePlan:
         return json.loads(json.dumps(record, default=str))
 
 
-def _training_scenarios(suite: Suite, names: tuple[str, ...], where: str) -> tuple[Scenario, ...]:
-    if not names:
-        return suite.scenarios
-    out = []
-    for n in names:
-        chosen = [s for s in suite.scenarios if s.name == n or s.name.startswith(n + "[")]
-        if not chosen:
-            raise ScenarioError(f"{where}: scenarios: unknown scenario {n!r}; the suite's: "
-                                f"{', '.join(s.name for s in suite.scenarios)}")
-        out += [s for s in chosen if s not in out]
-    return tuple(out)
+def _training_scenarios(suite: Suite, settings: TuneSettings, where: str) -> tuple[Scenario, ...]:
+    """The scenarios named in ``scenarios`` or with a family in ``families``, in suite order."""
+    for key, have in (("scenarios", [s.name for s in suite.scenarios]), ("families", [s.family for s in suite.scenarios])):
+        for n in getattr(settings, key):
+            if not any(h == n or (key == "scenarios" and h.startswith(n + "[")) for h in have):
+                what = "scenario" if key == "scenarios" else "family"
+                raise ScenarioError(f"{where}: {key}: unknown {what} {n!r}; the suite's: "
+                                    f"{', '.join(dict.fromkeys(h for h in have if h)) or '(none)'}")
+    return tuple(s for s in suite.scenarios
+                 if s.family in settings.families
+                 or any(s.name == n or s.name.startswith(n + "[") for n in settings.scenarios))
 
 
 def _derived_seed(seed: int, salt: int) -> int:
@@ -250,7 +260,7 @@ def plan_tuning(suite_name_or_path: str, *, trials: int, controllers: list[str] 
     data = tomllib.loads(Path(suite.source).read_text(encoding="utf-8"))
     names = [c.name for c in suite.controllers]
     settings = TuneSettings.from_table(data.get("tune", {}), names, controllers is not None, where)
-    scenarios = _training_scenarios(suite, settings.scenarios, where)
+    scenarios = _training_scenarios(suite, settings, where)
     joints = {runtime_for(s).plant_arm.n for s in scenarios}
     if len(joints) > 1 and any("per_joint" in (t or {}) for _, t in settings.tables):
         raise ScenarioError(f"{where}: per_joint needs training scenarios with one number of joints "

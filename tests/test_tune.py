@@ -346,10 +346,11 @@ def test_per_joint_dimensions(tmp_path):
     ("[tune.composite]\nmeasure = { low = 1, high = 2 }", "measure: not a numeric parameter"),
     ("[tune.slow]\nexclude = [\"lp\", \"lv\", \"accel_noise\"]", "nothing to search"),
     ("[tune.mpc]\nhorizon = 3", r"\[tune.mpc\] names no controller of the suite"),
-    ("batches = 3", "unknown key 'batches'; allowed: scenarios, seeds"),
+    ("batches = 3", "unknown key 'batches'; allowed: scenarios, families, seeds"),
     ("seeds = 0", r"\[tune\]: seeds = 0: must be an integer >= 1"),
     ("torque_weight = -1", "torque_weight = -1"),
     ("scenarios = [\"nope\"]", "scenarios: unknown scenario 'nope'; the suite's: nominal, other"),
+    ("scenarios = []", r"\[tune\]: scenarios must be a non-empty list of scenario names"),
 ])
 def test_bad_tune_tables_are_one_line_errors(tmp_path, capsys, table, message):
     import re
@@ -477,3 +478,22 @@ def test_tune_takes_params_and_param_as_the_base_of_trial_0(suite_file, tmp_path
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1 and err.startswith("flexbench: error: --param slow.lv=-1")
     assert not (tmp_path / "bad").exists()
+
+
+def test_training_scenarios_are_declared_by_name_or_family(tmp_path, capsys):
+    text = write_suite(tmp_path).read_text()
+    fam = text.replace('scenarios = ["nominal"]', 'families = ["soft"]').replace(
+        'name = "other"', 'name = "other"\nfamily = "soft"')
+    (tmp_path / "fam.toml").write_text(fam)
+    assert [s.name for s in plan_tuning(str(tmp_path / "fam.toml"), trials=1).scenarios] == ["other"]
+    (tmp_path / "both.toml").write_text(fam.replace('families = ["soft"]', 'families = ["soft"]\nscenarios = ["nominal"]'))
+    assert [s.name for s in plan_tuning(str(tmp_path / "both.toml"), trials=1).scenarios] == ["nominal", "other"]
+    (tmp_path / "nofam.toml").write_text(fam.replace('families = ["soft"]', 'families = ["hard"]'))
+    with pytest.raises(ScenarioError, match="families: unknown family 'hard'; the suite's: soft"):
+        plan_tuning(str(tmp_path / "nofam.toml"), trials=1)
+    # Nothing declared (no [tune], or no scenarios / families in it): refused, tuning must not see everything.
+    (tmp_path / "none.toml").write_text(text.replace('scenarios = ["nominal"]', ''))
+    code = main(["tune", str(tmp_path / "none.toml"), "--trials", "1", "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2 and "[tune]: declare the training scenarios" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
