@@ -12,6 +12,10 @@ start and imports are timed apart), with timers around the three parts of a batc
 * ask — the TPE sampler proposing trials (and the journal writes that record them);
 * tell — the values written to the study.
 
+It also prints the CPU time of this process and its workers (the pools are shut down after each
+batch, so their workers are reaped and counted): on a machine shared with other work, the wall time
+measures the load as much as flexbench, and CPU time / jobs is what the run takes on idle cores.
+
 A timer is not a test: this prints the numbers, it asserts nothing.
 """
 
@@ -19,11 +23,18 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+
+def _cpu() -> float:
+    """User + system CPU seconds of this process and its reaped children (the pools' workers)."""
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def main() -> None:
@@ -73,8 +84,10 @@ def main() -> None:
         argv = ["tune", "paper-tune", "--controllers", args.controller, "--trials", str(args.trials),
                 "--jobs", str(args.jobs), "--executor", args.executor, "--out", str(out)]
         t0 = time.perf_counter()
+        cpu0 = _cpu()
         code = cli(argv)
         total = time.perf_counter() - t0
+        cpu = _cpu() - cpu0
     assert start.returncode == 0 and code == 0, code
     rest = total - sum(spent.values())
     n = counts["episodes"]
@@ -88,6 +101,8 @@ def main() -> None:
     print(f"{'tell (journal)':36s} {spent['tell']:8.1f}")
     print(f"{'the rest (load, identification, outputs)':36s} {rest:8.1f}")
     print(f"{'total, as the shell command':36s} {total + t_import:8.1f}   (goal for 50 trials: < 180 s)")
+    print(f"{'CPU time, this process + its workers':36s} {cpu:8.1f}   (on {args.jobs} idle core(s) the run would "
+          f"take about max(CPU / {args.jobs}, the serial parts) = {max(cpu / args.jobs, rest + spent['ask'] + spent['tell']):.0f} s)")
     print(f"load average of the machine (1, 5, 15 min) after the run: {', '.join(f'{x:.2f}' for x in os.getloadavg())}"
           f" on {os.cpu_count()} cores")
 
