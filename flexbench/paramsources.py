@@ -4,10 +4,11 @@ A controller's parameters are merged from these sources, lowest precedence first
 sets a key again, keys it does not set stay):
 
 1. the ``Params`` dataclass defaults;
-2. the files of the suite key ``params_files`` (paths relative to the suite file), in their order;
-3. the suite's own ``[params.<controller>]`` tables;
-4. ``flexbench run --params FILE`` files, in their order;
-5. ``flexbench run --param controller.key=value`` options, in their order.
+2. the suite's own ``[params.<controller>]`` tables;
+3. the files of the suite key ``params_files`` (paths relative to the suite file), in their order
+   (so a suite that lists a ``tuned.toml`` runs the tuned values over its own);
+4. ``--params FILE`` files (``flexbench run`` and ``tune``), in their order;
+5. ``--param controller.key=value`` options (``run`` and ``tune``), in their order.
 
 A parameters file holds ``[params.<controller>]`` tables only (``flexbench tune`` writes one:
 ``tuned.toml``). The merged parameters are validated once, by the controller's ``Params``; when they

@@ -24,7 +24,7 @@ A suite file::
     measurement = { channels = ["theta"], noise_std = 1e-4 }
     identification = { ... }            # the hammer test (flexbench.identify.IdentificationSpec)
 
-    params_files = ["tuned.toml"]       # optional: [params.*] tables under this file's own [params]
+    params_files = ["tuned.toml"]       # optional: [params.*] tables over this file's own [params]
     [params.slow]                       # controller parameters (the controller's Params dataclass)
     lp = 16.0                           # (precedence of all sources: flexbench.paramsources)
 
@@ -737,12 +737,12 @@ def load_suite(name_or_path: str, *, seed: int | None = None, controllers: list[
 
 def _param_sources(data: dict, where: str, base: Path, params: dict, params_files: Sequence[str | Path],
                    param_overrides: Sequence[str]) -> list[ParamSource]:
-    """The suite's ``params_files``, its ``[params]``, then ``--params`` and ``--param`` (lowest first)."""
+    """The suite's ``[params]``, its ``params_files``, then ``--params`` and ``--param`` (lowest first)."""
     files = data.get("params_files", [])
     if not isinstance(files, list) or not all(isinstance(f, str) and f for f in files):
         raise ScenarioError(f"{where}: params_files must be a list of paths (relative to the suite file)")
-    sources = [read_params_file(_resolve_path(f, base), f"{where}: params_files {f}") for f in files]
-    sources.append(ParamSource(where, params, base))
+    sources = [ParamSource(where, params, base)]
+    sources += [read_params_file(_resolve_path(f, base), f"{where}: params_files {f}") for f in files]
     sources += [read_params_file(f, f"--params {f}") for f in params_files]
     sources += [parse_param_option(t) for t in param_overrides]
     return sources

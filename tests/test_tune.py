@@ -378,7 +378,8 @@ def test_tuned_toml_loads_back_with_its_precedence(reference_run, tmp_path):
     (tmp_path / "tuned.toml").write_text(tuned.read_text())
     best = reference_run.best("composite").params
     slow_best = reference_run.best("slow").params
-    # A suite that reads the file (relative to itself), with its own [params] for slow, which win.
+    # A suite that reads the file (relative to itself) over its own [params] for slow: the file's lv wins,
+    # the suite's jacobian_period (which the file does not set) stays.
     (tmp_path / "eval.toml").write_text('''
 name = "eval"
 controllers = ["slow", "composite"]
@@ -388,24 +389,27 @@ duration = 0.3
 reference = { t_m = 0.2, d = 0.2 }
 [params.slow]
 lv = 5.0
+jacobian_period = 2
 [[scenario]]
 name = "nominal"
 ''')
     suite = load_suite(str(tmp_path / "eval.toml"))
     specs = {c.name: c.param_dict for c in suite.controllers}
     assert specs["composite"] == best
-    assert specs["slow"] == {**slow_best, "lv": 5.0}
+    assert "lv" in slow_best and "jacobian_period" not in slow_best
+    assert specs["slow"] == {**slow_best, "jacobian_period": 2}
     # --params over the suite's [params], --param over everything.
     over = tmp_path / "over.toml"
     over.write_text("[params.slow]\nlv = 6.0\nlp = 9.0\n")
     suite = load_suite(str(tmp_path / "eval.toml"), params_files=[str(over)], param_overrides=["slow.lp=10"])
-    assert {c.name: c.param_dict for c in suite.controllers}["slow"] == {**slow_best, "lv": 6.0, "lp": 10}
+    assert {c.name: c.param_dict for c in suite.controllers}["slow"] == {**slow_best, "jacobian_period": 2,
+                                                                         "lv": 6.0, "lp": 10}
     # From the command line, with the tune directory's file.
     code = main(["run", str(tmp_path / "eval.toml"), "--params", str(tuned), "--param", "slow.lv=7",
                  "--out", str(tmp_path / "run"), "--jobs", "1", "--no-recording", "--no-report"])
     assert code == 0
     got = {c["name"]: c["params"] for c in json.loads((tmp_path / "run" / "results.json").read_text())["controllers"]}
-    assert got["slow"] == {**slow_best, "lv": 7}
+    assert got["slow"] == {**slow_best, "jacobian_period": 2, "lv": 7}
     assert got["composite"] == best
 
 
@@ -447,11 +451,11 @@ def test_params_file_errors_name_the_file(tmp_path):
     with pytest.raises(ScenarioError, match="missing.toml: file not found"):
         load_suite(str(p), params_files=[str(tmp_path / "missing.toml")])
     # In the suite: the error names the suite and its params_files entry.
-    bad.write_text("[params.slow]\naccel_noise = 'fast'\nlv = 'fast'\n")
+    bad.write_text("[params.slow]\naccel_noise = 'fast'\n")
     (tmp_path / "s2.toml").write_text(p.read_text().replace('seed = 3', 'seed = 3\nparams_files = ["bad.toml"]'))
     with pytest.raises(ParameterError, match=r"s2.toml: params_files bad.toml: params.slow.accel_noise = 'fast'"):
         load_suite(str(tmp_path / "s2.toml"))
-    # A bad value in a lower source that a higher one replaces is no error (lv: the suite's [params]).
+    # A bad value in a lower source that a higher one replaces is no error.
     suite = load_suite(str(tmp_path / "s2.toml"), param_overrides=["slow.accel_noise=1e-4"])
     assert suite.controllers[0].param_dict == {"accel_noise": 1e-4, "lp": 16.0, "lv": 8.0}
 
@@ -497,3 +501,18 @@ def test_training_scenarios_are_declared_by_name_or_family(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and "[tune]: declare the training scenarios" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()
+
+
+def test_params_precedence_suite_files_params_param(tmp_path):
+    """suite [params] < params_files < --params < --param, key by key."""
+    (tmp_path / "f.toml").write_text("[params.slow]\nlp = 2.0\nlv = 2.0\n")
+    (tmp_path / "g.toml").write_text("[params.slow]\nlp = 3.0\n")
+    text = write_suite(tmp_path).read_text().replace("seed = 3", 'seed = 3\nparams_files = ["f.toml"]')
+    (tmp_path / "p.toml").write_text(text.replace("lp = 16.0", "lp = 1.0\naccel_noise = 0.01"))
+
+    def slow(**kw):
+        return load_suite(str(tmp_path / "p.toml"), controllers=["slow"], **kw).controllers[0].param_dict
+    assert slow() == {"lp": 2.0, "lv": 2.0, "accel_noise": 0.01}
+    assert slow(params_files=[str(tmp_path / "g.toml")]) == {"lp": 3.0, "lv": 2.0, "accel_noise": 0.01}
+    assert slow(params_files=[str(tmp_path / "g.toml")], param_overrides=["slow.lp=4.0", "slow.lv=5"]) == \
+        {"lp": 4.0, "lv": 5, "accel_noise": 0.01}
