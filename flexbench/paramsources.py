@@ -11,7 +11,8 @@ sets a key again, keys it does not set stay):
 5. ``--param controller.key=value`` options (``run`` and ``tune``), in their order.
 
 A parameters file holds ``[params.<controller>]`` tables only (``flexbench tune`` writes one:
-``tuned.toml``). The merged parameters are validated once, by the controller's ``Params``; when they
+``tuned.toml``); its tables for controllers the run does not have are ignored, but one at least must
+name a controller of the run. The merged parameters are validated once, by the controller's ``Params``; when they
 are invalid the error names the first source, in the order above, after which they are invalid
 (the command-line option, or the file and its table), so a bad value is reported where it was written.
 """
@@ -45,12 +46,17 @@ class ParamSource:
         A table for a controller that the run does not have is an error even when ``--controllers``
         narrowed the list (command-line ``--param`` options); otherwise it is an error only when the
         suite's own controller list is run.
+    file : bool
+        A parameters file (``params_files``, ``--params``): it may hold tables for controllers that the
+        run does not have (``benchmarks/tuned/single_link.toml`` covers every built-in controller), which
+        are ignored, but at least one of its tables must name a controller of the run.
     """
 
     where: str
     tables: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     base: Path = Path(".")
     strict: bool = False
+    file: bool = False
 
 
 def _read_toml(path: Path, where: str) -> dict:
@@ -89,7 +95,7 @@ def read_params_file(path: str | Path, where: str) -> ParamSource:
     for name, table in params.items():
         if not isinstance(table, dict):
             raise ScenarioError(f"{where}: params.{name}: expected a table, got {type(table).__name__}")
-    return ParamSource(where, params, path.parent)
+    return ParamSource(where, params, path.parent, file=True)
 
 
 _PARAM_FORMAT = ("expected controller.key=value, the value a TOML value (e.g. stochastic.q_scale=10, "
@@ -163,6 +169,11 @@ def merge_params(controllers: Sequence[tuple[str, str]], sources: Sequence[Param
         except FlexbenchError as exc:
             raise type(exc)(f"{where}: {exc}" if where else str(exc)) from None
     for src in sources:
+        if src.file:
+            if src.tables and not set(src.tables) & set(names):
+                raise ScenarioError(f"{src.where}: none of its controllers ({', '.join(src.tables)}) is run; the "
+                                    f"run's controllers: {', '.join(names)}")
+            continue
         for name in src.tables:
             if name not in names and (src.strict or not narrowed):
                 raise ScenarioError(f"{src.where}: [params.{name}] names no controller of the suite "

@@ -51,6 +51,15 @@ def toml_value(v: Any) -> str:
     raise TypeError(f"{v!r} has no TOML form")
 
 
+def _shown(source: str) -> str:
+    """A suite file's path relative to the working directory when it lies below it (no home paths in
+    files that are committed), else as it is."""
+    try:
+        return str(Path(source).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(source)
+
+
 def _g(x: float) -> str:
     return f"{x:.4g}"
 
@@ -68,7 +77,7 @@ def tuned_toml(plan, trials: dict, command: str) -> str:
         "# flexbench tune: the best parameters of each controller, every controller with the same budget",
         "# (docs/tuning.md). Regenerate with:",
         f"#   {command}" if command else "#   (run from Python)",
-        (f"# suite {plan.suite.name} ({plan.suite.source}); training scenarios: "
+        (f"# suite {plan.suite.name} ({_shown(plan.suite.source)}); training scenarios: "
          f"{', '.join(x.name for x in plan.scenarios)}; {s.seeds} seed(s) each: {', '.join(map(str, plan.seeds))}"),
         (f"# budget: {plan.trials} trials per controller, in batches of {s.batch}; sampler: Optuna TPE "
          f"(multivariate, constant liar), seed {plan.sampler_seed}, {s.startup_trials} random trials first"

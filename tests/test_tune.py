@@ -442,9 +442,14 @@ def test_params_file_errors_name_the_file(tmp_path):
     with pytest.raises(ParameterError, match=rf"--params {bad}: params.slow: .*lp, lv"):
         load_suite(str(p), params_files=[str(bad)])
     bad.write_text("[params.mpc]\nhorizon = 4\n")
-    with pytest.raises(ScenarioError, match=r"\[params.mpc\] names no controller of the suite"):
+    with pytest.raises(ScenarioError, match=r"bad.toml: none of its controllers \(mpc\) is run; the run's controllers: "
+                                            "slow, composite"):
         load_suite(str(p), params_files=[str(bad)])
-    load_suite(str(p), params_files=[str(bad)], controllers=["slow", "mpc"])      # narrowed: fine
+    assert load_suite(str(p), params_files=[str(bad)], controllers=["slow", "mpc"]).controllers[1].param_dict == \
+        {"horizon": 4}
+    # A file may cover more controllers than the run (the shipped benchmarks/tuned/*.toml): the others are ignored.
+    bad.write_text("[params.mpc]\nhorizon = 4\n[params.slow]\nlp = 3.0\n")
+    assert load_suite(str(p), params_files=[str(bad)]).controllers[0].param_dict["lp"] == 3.0
     bad.write_text("name = 'x'\n")
     with pytest.raises(ScenarioError, match="unknown key 'name'; a parameters file holds"):
         load_suite(str(p), params_files=[str(bad)])
