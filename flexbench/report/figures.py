@@ -599,8 +599,9 @@ def convergence_figure(values: dict[str, Sequence[float]], trials: int, name: st
     best = {c: np.minimum.accumulate(np.asarray(v, dtype=float)) for c, v in values.items() if len(v)}
     finite = [float(x) for b in best.values() for x in b if np.isfinite(x) and x > 0]
     log = _spread(finite) > _LOG_SPREAD if finite else False
+    many = len(best) > 4          # then the legend goes beside the axes, where it hides no line
     with _style() as plt:
-        fig, ax = plt.subplots(figsize=(COLUMN_WIDTH, 2.4))
+        fig, ax = plt.subplots(figsize=(TEXT_WIDTH if many else COLUMN_WIDTH, 2.4 if not many else 3.0))
         for c, b in best.items():
             line, = ax.step(np.arange(1, len(b) + 1), b, where="post", color=controller_color(c), label=c)
             line.set_gid(f"controller:{c}")
@@ -610,7 +611,9 @@ def convergence_figure(values: dict[str, Sequence[float]], trials: int, name: st
         ax.set_xlabel("trials evaluated")
         ax.set_ylabel("best objective so far (rad)")
         ax.set_title(f"{trials} trials per controller")
-        if best:
+        if best and many:
+            ax.legend(loc="center left", bbox_to_anchor=(1.02, 0.5), fontsize="small", frameon=False)
+        elif best:
             ax.legend(loc="upper right")
     caption = (f"Best objective so far against the trial number, {trials} trials per controller (the same "
                "budget for each; lower is better).")
