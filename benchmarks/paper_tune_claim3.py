@@ -6,7 +6,8 @@
 For each run directory (a ``flexbench run`` of ``paper-tune`` or ``paper-sweep`` with the controllers
 composite and stochastic) and each scenario: both controllers' mean RMS error over the finished
 episodes, the seeds each finished, and on how many common seeds the stochastic controller has the
-lower RMS error (the paper's "more robust": lower RMS error with the wrong eps; docs/results.md).
+lower RMS error or finished where the composite did not (the paper's "more robust", the criterion of
+flexbench.report.claims.beats; docs/results.md).
 The episodes of a seed share the noise (common random numbers), so the seed-by-seed count is paired.
 Reads results.csv only; prints, asserts nothing.
 """
@@ -26,7 +27,7 @@ def _rows(run: Path) -> list[dict]:
 
 
 def main(runs: list[str]) -> None:
-    print(f"{'run':28s} {'scenario':22s} {'composite RMS':>14s} {'stochastic RMS':>15s} {'ok c/s':>8s} "
+    print(f"{'run':28s} {'scenario':30s} {'composite RMS':>14s} {'stochastic RMS':>15s} {'ok c/s':>8s} "
           f"{'stoch. lower':>12s}")
     for run in map(Path, runs):
         rms: dict[tuple[str, str], dict[str, float]] = defaultdict(dict)
@@ -37,12 +38,14 @@ def main(runs: list[str]) -> None:
             c, s = rms.get((scenario, "composite"), {}), rms.get((scenario, "stochastic"), {})
             if not c or not s:
                 continue
-            mean = {k: (sum(v for v in d.values() if math.isfinite(v)) / max(1, sum(map(math.isfinite, d.values()))))
-                    for k, d in (("c", c), ("s", s))}
+            mean = {}
+            for k, d in (("c", c), ("s", s)):
+                done = [v for v in d.values() if math.isfinite(v)]
+                mean[k] = sum(done) / len(done) if done else math.nan      # NaN: none finished
             ok = f"{sum(map(math.isfinite, c.values()))}/{sum(map(math.isfinite, s.values()))}"
             common = sorted(set(c) & set(s))
-            lower = sum(s[k] < c[k] for k in common)
-            print(f"{run.name:28s} {scenario:22s} {mean['c']:14.4g} {mean['s']:15.4g} {ok:>8s} "
+            lower = sum(math.isfinite(s[k]) and s[k] < c[k] for k in common)
+            print(f"{run.name:28s} {scenario:30s} {mean['c']:14.4g} {mean['s']:15.4g} {ok:>8s} "
                   f"{lower:>7d}/{len(common):<4d}")
 
 
