@@ -521,3 +521,17 @@ def test_params_precedence_suite_files_params_param(tmp_path):
     assert slow(params_files=[str(tmp_path / "g.toml")]) == {"lp": 3.0, "lv": 2.0, "accel_noise": 0.01}
     assert slow(params_files=[str(tmp_path / "g.toml")], param_overrides=["slow.lp=4.0", "slow.lv=5"]) == \
         {"lp": 4.0, "lv": 5, "accel_noise": 0.01}
+
+
+@pytest.mark.parametrize("model", ["single_link", "two_link"])
+def test_the_shipped_tuned_parameters_load_for_every_builtin_controller(model):
+    from flexbench.controllers.base import _REGISTRY
+
+    root = Path(__file__).resolve().parent.parent / "benchmarks" / "tuned"
+    text = (root / f"{model}.toml").read_text()
+    assert f"flexbench tune benchmarks/tuned/suite-{model}.toml --trials 30" in text      # how to regenerate
+    suite = load_suite(str(root / f"suite-{model}.toml"), params_files=[str(root / f"{model}.toml")])
+    assert {c.name for c in suite.controllers} == set(_REGISTRY)                            # every built-in
+    tuned = tomllib.loads(text)["params"]
+    for c in suite.controllers:                                                             # the file's values win
+        assert c.param_dict == {k: tuple(v) if isinstance(v, list) else v for k, v in tuned[c.name].items()}
