@@ -736,6 +736,15 @@ def load_suite(name_or_path: str, *, seed: int | None = None, controllers: list[
     for key, p in params.items():
         if not isinstance(p, dict):
             raise ScenarioError(f"{where}: params.{key}: expected a table")
+    if controllers is not None:     # a name given on the command line is the command line's error
+        from .controllers.base import resolve_controller
+
+        for c in names_c:
+            if c not in variants:
+                try:
+                    resolve_controller(c)
+                except RegistryError as exc:
+                    raise RegistryError(f"--controllers: {exc}") from None
     merged = merge_params([(c, variants.get(c, "")) for c in names_c],
                           _param_sources(data, where, base, params, params_files, param_overrides),
                           narrowed=controllers is not None, where=where)
@@ -747,9 +756,7 @@ def load_suite(name_or_path: str, *, seed: int | None = None, controllers: list[
             # The name, the parameters and the input files they name, now, before anything runs.
             make_controller(target or c, p).check_inputs()
         except FlexbenchError as exc:
-            # an unknown name given on the command line is the command line's error, not the file's
-            src = "--controllers" if controllers is not None and not target and isinstance(exc, RegistryError) else where
-            raise type(exc)(f"{src}: {exc}") from None
+            raise type(exc)(f"{where}: {exc}") from None
         except BaseException as exc:  # noqa: BLE001  (a plug-in's check_inputs may do anything)
             reraise_interrupt(exc)
             raise ScenarioError(f"{where}: controller {c!r}: checking its inputs raised {describe(exc)}") from None
