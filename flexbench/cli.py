@@ -113,22 +113,35 @@ def _parser() -> argparse.ArgumentParser:
 def _cmd_list(args) -> int:
     from .arm import builtin_models
     from .config import field_docs
-    from .controllers import registry
+    from .controllers import registry, search_space
     from .scenario import builtin_suites
 
     print("Models:")
     for name, desc in builtin_models().items():
-        print(f"  {name:14s} {desc}")
-    print("\nControllers (parameters with defaults):")
+        print(_fit(f"  {name:14s} {desc}"))
+    print("\nControllers: parameter = default, its type, and the tuner's search range (tunable ones):")
     for name, cls in sorted(registry().items()):
         doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
-        print(f"  {name:14s} {doc}")
+        print(_fit(f"  {name:22s} {doc}"))
+        ranges = search_space(cls.Params)
         for fname, tname, default in field_docs(cls.Params):
-            print(f"      {fname} = {default!r}  ({tname})")
+            head = _fit(f"{fname} = {default!r}", _LIST_COLUMNS[0])
+            row = f"      {head:{_LIST_COLUMNS[0]}s} {_fit(tname, _LIST_COLUMNS[1]):{_LIST_COLUMNS[1]}s}"
+            print(_fit(f"{row} {ranges[fname]}" if fname in ranges else row.rstrip()))
     print("\nSuites:")
     for name, desc in builtin_suites().items():
-        print(f"  {name:14s} {desc}")
+        print(_fit(f"  {name:14s} {desc}"))
     return 0
+
+
+#: Widths of the parameter columns of ``flexbench list`` (name = default, type); lines fit in 100.
+_LIST_COLUMNS = (36, 28)
+_LIST_WIDTH = 100
+
+
+def _fit(text: str, width: int = _LIST_WIDTH) -> str:
+    """``text`` cut to ``width`` characters (the last one an ellipsis when cut)."""
+    return text if len(text) <= width else text[:width - 1] + "\u2026"
 
 
 class _Progress:

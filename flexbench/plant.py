@@ -23,6 +23,7 @@ with ``timeout`` past the wall-clock deadline.
 from __future__ import annotations
 
 import time
+from collections import deque
 from dataclasses import dataclass
 
 import mujoco
@@ -215,6 +216,50 @@ class Plant:
     def hold_torque(self) -> np.ndarray:
         """Motor torque that holds the rest pose set by :meth:`reset` (N m), shape (n,)."""
         return self._hold.copy()
+
+    # -- one control period at a time (the Gymnasium environment) ---------------------------
+
+    def begin_steps(self) -> None:
+        """Start a stepped run from the current state (after :meth:`reset`): the same sampled-data
+        loop as :meth:`run`, driven from outside, one :meth:`observe` / :meth:`advance` per instant.
+
+        The delay lines start as in :meth:`run`: the sensors read the initial state for the first
+        ``measurement_delay`` instants, the motors get the hold torque for the first ``delay`` ones.
+        """
+        x0 = np.r_[self.data.qpos, self.data.qvel]
+        self._x_line = deque([x0] * (self.measurement_delay + 1), maxlen=self.measurement_delay + 1)
+        self._u_line = deque([self._hold.copy() for _ in range(self.delay)])
+        self.data.ctrl[:] = self._hold
+
+    def observe(self, noise: np.ndarray) -> np.ndarray:
+        """The measurement at this instant with the noise ``noise`` (n_y,), shape (n_y,): the state
+        ``measurement_delay`` periods ago, sensed as in :meth:`run`."""
+        return self.sense(self._x_line[0][None], noise[None])[0]
+
+    def advance(self, u: np.ndarray, torque_noise: np.ndarray | None = None,
+                push: np.ndarray | None = None, t: float = 0.0) -> tuple[str, str, int] | None:
+        """Integrate one control period from the instant ``t`` (s) with the command ``u`` (N m),
+        shape (n,).
+
+        The motors get the command of ``delay`` periods ago plus ``torque_noise``, the links
+        ``push`` (N m), as in :meth:`run`. Returns None, or ``(status, message, 1)`` when the
+        command is non-finite or the new state diverged (:func:`divergence`).
+        """
+        m, d = self.model, self.data
+        u = np.asarray(u, dtype=float)
+        self._u_line.append(u.copy())
+        acting = self._u_line.popleft()
+        d.ctrl[:] = acting if torque_noise is None else acting + torque_noise
+        th = self.arm.theta_dof
+        d.qfrc_applied[th] = 0.0 if push is None else push
+        x_before = np.r_[d.qpos, d.qvel]
+        with _MujocoWarnings():
+            mujoco.mj_step(m, d, self.n_sub)
+        d.qfrc_applied[th] = 0.0
+        x = np.r_[d.qpos, d.qvel]
+        self._x_line.append(x)
+        return divergence(np.stack([x_before, x]), u[None], 0, self.arm.theta_qpos, m_nq=m.nq,
+                          theta_bound=self.theta_bound, dt=self.dt, t0=t)
 
     # -- the sampled-data loop ---------------------------------------------------------------
 

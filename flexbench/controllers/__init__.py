@@ -2,7 +2,8 @@
 
 Built-in names: ``rigid``, ``slow``, ``composite``, ``stochastic`` (the paper's and Spong's family),
 ``pd-gravity``, ``pd-online-gravity``, ``inverse-dynamics-pd`` (motor-side PD family),
-``torque-passivity``, ``feedback-linearization``, ``mpc``, ``input-shaping``. docs/controllers.md describes each.
+``torque-passivity``, ``feedback-linearization``, ``mpc``, ``input-shaping``, and ``policy`` (a trained
+policy, docs/rl.md). docs/controllers.md describes each.
 """
 
 from .base import (

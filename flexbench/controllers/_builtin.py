@@ -8,6 +8,7 @@ from . import (  # noqa: F401
     mpc,
     pd_gravity,
     pd_online_gravity,
+    policy,
     slow,
     stochastic,
     torque_passivity,

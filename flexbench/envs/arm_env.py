@@ -1,0 +1,175 @@
+"""A Gymnasium environment over a flexbench scenario: the true arm, its sensors and disturbances, a
+reference to track; the agent sees only :mod:`flexbench.envs.observation`'s observation.
+
+One episode is one of the harness's episodes (:func:`flexbench.harness.run_episode`) with the
+agent in the controller's place: the same plant (:class:`~flexbench.plant.Plant`, stepped with
+:meth:`~flexbench.plant.Plant.advance`), the same reference, and for ``reset(seed=s)`` the same
+measurement noise, torque noise and pushes as the harness's episode of seed ``s``
+(:func:`~flexbench.harness.episode_streams`). A policy run by the ``policy`` controller on that
+scenario and seed therefore moves the arm exactly as it does here.
+
+Reward of the step from instant k to k + 1 (``a_k`` the action, ``e = theta - theta_d`` the true
+tracking error in rad at k + 1, summed over joints)::
+
+    r_k = -( |e_{k+1}|^2 + torque_weight * |a_k|^2 )
+
+An episode is truncated after the scenario's ``n_steps`` actions (its duration) and terminated when
+the plant diverges (``|theta| > theta_bound``, a non-finite state, runaway velocities); the errors
+of the reward are bounded by ``theta_bound`` there, and the final observation is made finite.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from ..arm import load_arm
+from ..disturbance import draw_disturbances
+from ..errors import ParameterError
+from ..harness import episode_streams, plant_arm
+from ..plant import Plant
+from ..reference import sample_reference
+from ..scenario import Scenario, load_suite, validate_scenario
+from .observation import Observer, action_to_torque
+from .observation import torque_scale as _torque_scale
+
+__all__ = ["ElasticArmEnv"]
+
+
+def resolve_scenario(scenario: Scenario | None, suite: str | None, scenario_name: str | None,
+                     model: str | None) -> Scenario:
+    """The scenario of the environment: given, or ``scenario_name`` (default: the first) of ``suite``
+    (a built-in suite name or a TOML path), with its model replaced by ``model`` if given."""
+    if scenario is None:
+        if suite is None:
+            scenario = Scenario(name="default")
+        else:
+            loaded = load_suite(suite)
+            names = [s.name for s in loaded.scenarios]
+            if scenario_name is None:
+                scenario = loaded.scenarios[0]
+            elif scenario_name in names:
+                scenario = loaded.scenarios[names.index(scenario_name)]
+            else:
+                raise ParameterError(f"scenario_name = {scenario_name!r}: suite {suite!r} has "
+                                     f"{', '.join(names)}")
+    elif not isinstance(scenario, Scenario):
+        raise ParameterError(f"scenario = {scenario!r}: expected a flexbench Scenario (or give suite=)")
+    if model is not None and model != scenario.model:
+        scenario = dataclasses.replace(scenario, model=model)
+        validate_scenario(scenario, f"model = {model!r}")
+    return scenario
+
+
+class ElasticArmEnv(gym.Env):
+    """Track a scenario's reference with normalised motor torques.
+
+    Parameters
+    ----------
+    scenario : Scenario, optional
+        The scenario (truth, assumed parameters, sensors, rates, reference, disturbances).
+    suite : str, optional
+        Instead of ``scenario``: a built-in suite name or TOML path ...
+    scenario_name : str, optional
+        ... and the name of one of its scenarios (default: the first).
+    model : str, optional
+        Replace the scenario's model: a shipped model name or ``chain:N``.
+    torque_weight : float
+        Weight of ``|a|^2`` in the reward (>= 0).
+    torque_scale : float or tuple of float, optional
+        tau_max per motor (N m); default: the assumed arm's torque limit.
+    render_mode : None
+        No rendering (``flexbench view`` shows recordings of runs).
+
+    Attributes
+    ----------
+    observation_space : Box, shape (2 n_y + 3 n,), float64
+    action_space : Box [-1, 1]^n, float32
+    scenario : Scenario
+    """
+
+    metadata: dict[str, Any] = {"render_modes": []}
+
+    def __init__(self, scenario: Scenario | None = None, *, suite: str | None = None,
+                 scenario_name: str | None = None, model: str | None = None, torque_weight: float = 1e-3,
+                 torque_scale: float | tuple[float, ...] | None = None, render_mode: str | None = None) -> None:
+        if render_mode is not None:
+            raise ParameterError(f"render_mode = {render_mode!r}: this environment does not render (None)")
+        if not (isinstance(torque_weight, (int, float)) and np.isfinite(torque_weight) and torque_weight >= 0):
+            raise ParameterError(f"torque_weight = {torque_weight!r}: must be a number >= 0")
+        s = resolve_scenario(scenario, suite, scenario_name, model)
+        self.scenario = s
+        arm = plant_arm(s)                         # the truth: only the plant holds it
+        self.plant = Plant(arm, s.measurement, s.control_period, s.delay, s.theta_bound, s.measurement_delay)
+        self.n = arm.n
+        self.dt = self.plant.dt
+        self.n_steps = s.n_steps
+        # theta_d at the n_steps instants of the harness's episode, and one more (after the last action)
+        self.times = np.arange(self.n_steps + 1) * self.dt
+        self.ref = sample_reference(s.reference, self.times, self.n)
+        self.scale = _torque_scale(load_arm(s.model, s.assumed).torque_limit, torque_scale)
+        self.torque_weight = float(torque_weight)
+        self.observer = Observer(self.plant.layout, self.n, self.dt)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.observer.size,), np.float64)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (self.n,), np.float32)
+        self.render_mode = None
+        self._theta = arm.theta_qpos
+        self._k = 0
+        self._noise = self._W = self._P = None
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode at rest on the reference's start; ``seed`` is the harness's episode seed.
+
+        Without a seed the episode seed is drawn from the environment's generator
+        (itself seeded by the last ``reset(seed=...)``).
+        """
+        super().reset(seed=seed)
+        episode_seed = seed if seed is not None else int(self.np_random.integers(0, 2**63 - 1))
+        noise_rng, _, torque_rng, push_rng = episode_streams(episode_seed)
+        self._noise = self.plant.draw_noise(noise_rng, self.n_steps)
+        self._W, self._P = draw_disturbances(self.scenario.disturbance, torque_rng, push_rng, self.n_steps,
+                                             self.n, self.dt)
+        self.plant.reset(self.ref[0, 0])
+        self.plant.begin_steps()
+        self.observer.reset()
+        self._k = 0
+        return self._observe(), {"t": 0.0, "episode_seed": episode_seed}
+
+    def _observe(self) -> np.ndarray:
+        y = self.plant.observe(self._noise[self._k])
+        return self.observer(y[None], self.ref[self._k][None])[0]
+
+    def step(self, action):
+        k = self._k
+        if self._noise is None or k >= self.n_steps:
+            raise RuntimeError("call reset() before step() (and after the episode ends)")
+        tau = action_to_torque(action, self.scale)
+        bad = self.plant.advance(tau, None if self._W is None else self._W[k],
+                                 None if self._P is None else self._P[k], t=float(self.times[k]))
+        self._k = k + 1
+        bound = self.scenario.theta_bound
+        e = self.plant.data.qpos[self._theta] - self.ref[k + 1, 0]
+        e = np.clip(np.nan_to_num(e, nan=bound, posinf=bound, neginf=-bound), -bound, bound)
+        a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+        reward = -float(e @ e + self.torque_weight * (a @ a))
+        terminated = bad is not None
+        truncated = not terminated and self._k == self.n_steps
+        info = {"t": float(self.times[k + 1]), "tau": tau, "error": e}
+        if terminated:
+            info["status"], info["message"] = bad[0], bad[1]
+            obs = np.nan_to_num(self._observe(), nan=0.0, posinf=0.0, neginf=0.0)
+            self._noise = None
+        else:
+            obs = self._observe() if self._k < self.n_steps else self._final_observation()
+        return obs, reward, terminated, truncated, info
+
+    def _final_observation(self) -> np.ndarray:
+        # after the last action: no noise sample is drawn for instant n_steps (the harness draws n_steps)
+        y = self.plant.observe(np.zeros(self.plant.layout.size))
+        return self.observer(y[None], self.ref[self._k][None])[0]
+
+from . import register_envs as _register  # noqa: E402  (importing the environment registers the ids)
+_register()
