@@ -4,9 +4,11 @@ subprocess calls): list, run, identify, report, view, and one-line errors with e
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -92,6 +94,32 @@ def test_list(capsys):
         assert line in ctrls, line
     suites = out[out.index("Suites:"):]
     assert "\n  paper " in suites and "\n  paper-sweep " in suites
+
+
+def test_list_shows_every_controller_with_search_ranges_in_100_columns(capsys):
+    from flexbench.controllers import registry, search_space
+
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert max(len(line) for line in out.splitlines()) <= 100
+    ctrls = out[out.index("Controllers"):out.index("Suites:")]
+    lines = ctrls.splitlines()
+    for name, cls in registry().items():
+        assert f"\n  {name} " in ctrls, name
+        block = lines[next(i for i, ln in enumerate(lines) if ln.startswith(f"  {name} ")) + 1:]
+        block = block[:next((i for i, ln in enumerate(block) if not ln.startswith("      ")), len(block))]
+        rows = {ln.split()[0]: ln for ln in block}
+        ranges = search_space(cls.Params)
+        for f in dataclasses.fields(cls.Params):
+            assert f.name in rows, (name, f.name)
+            # columns: name = default, type, and the search range for a tunable parameter only
+            columns = re.split(r"\s{2,}", rows[f.name].strip())
+            assert len(columns) == (3 if f.name in ranges else 2), rows[f.name]
+            if f.name in ranges:
+                assert columns[2] == str(ranges[f.name]), rows[f.name]
+    assert "policy = ''" in ctrls and "bandwidth = 20.0" in ctrls
+    mpc = [ln for ln in lines if ln.strip().startswith("q_theta =")][0]
+    assert mpc.endswith("[100, 1e+09] log")
 
 
 # --------------------------------------------------------------------------------------------------

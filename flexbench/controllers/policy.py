@@ -9,9 +9,11 @@ driven by the same deterministic policy give the same episode.
 ``policy`` names it, one of
 
 * ``package.module:attr`` -- a callable ``obs -> action`` or an object with Stable-Baselines3's
-  ``predict(obs, deterministic=True) -> (action, state)``. It is called with the batch of
-  observations, shape (B, n_obs), and returns actions of shape (B, n) (for B = 1 also (n,));
-  numpy code written for one observation (``obs @ W.T + b``) serves both;
+  ``predict(obs, deterministic=True) -> (action, state)``. It is called once per episode and
+  control step with an observation batch of one row, shape (1, n_obs), and returns an action of
+  shape (1, n) or (n,) (numpy code written for one observation, ``obs @ W.T + b``, serves). One row
+  at a time: a batched product rounds differently for other batch sizes, and an episode's torques
+  must not depend, even in the last bit, on the episodes batched with it;
 * the path of a model saved by Stable-Baselines3 (``model.save(...)``, a ``.zip``), loaded with
   ``stable_baselines3.<algorithm>.load`` on the CPU (``pip install "flexbench[rl]"``).
 """
@@ -159,12 +161,15 @@ class PolicyController(BatchController):
 
     def step_batch(self, t: float, y: np.ndarray, ref: np.ndarray) -> np.ndarray:
         obs = self.observer(y, ref)
-        a = np.asarray(self._act(obs), dtype=float)
         B = obs.shape[0]
-        if a.shape == (self.n,) and B == 1:
-            a = a[None]
-        if a.shape != (B, self.n):
-            raise ValueError(f"the policy returned actions of shape {a.shape} for observations of shape "
-                             f"{obs.shape}; expected ({B}, {self.n})")
+        # One call per episode, on a batch of one row: a network's (or BLAS's) batched product rounds
+        # differently for other batch sizes, and an episode's torques must not depend on its batch.
+        a = np.empty((B, self.n))
+        for b in range(B):
+            ab = np.asarray(self._act(obs[b:b + 1]), dtype=float)
+            if ab.shape not in ((1, self.n), (self.n,)):
+                raise ValueError(f"the policy returned actions of shape {ab.shape} for observations of shape "
+                                 f"(1, {obs.shape[1]}); expected (1, {self.n}) or ({self.n},)")
+            a[b] = ab.reshape(self.n)
         self._tel.action[:] = a
         return action_to_torque(a, self.scale)
