@@ -226,7 +226,7 @@ class Plant:
         The delay lines start as in :meth:`run`: the sensors read the initial state for the first
         ``measurement_delay`` instants, the motors get the hold torque for the first ``delay`` ones.
         """
-        x0 = np.r_[self.data.qpos, self.data.qvel]
+        x0 = np.concatenate((self.data.qpos, self.data.qvel))
         self._x_line = deque([x0] * (self.measurement_delay + 1), maxlen=self.measurement_delay + 1)
         self._u_line = deque([self._hold.copy() for _ in range(self.delay)])
         self.data.ctrl[:] = self._hold
@@ -252,12 +252,16 @@ class Plant:
         d.ctrl[:] = acting if torque_noise is None else acting + torque_noise
         th = self.arm.theta_dof
         d.qfrc_applied[th] = 0.0 if push is None else push
-        x_before = np.r_[d.qpos, d.qvel]
+        x_before = self._x_line[-1]
         with _MujocoWarnings():
             mujoco.mj_step(m, d, self.n_sub)
         d.qfrc_applied[th] = 0.0
-        x = np.r_[d.qpos, d.qvel]
+        x = np.concatenate((d.qpos, d.qvel))
         self._x_line.append(x)
+        # the cheap test first; divergence() (the loop's own test) names the failure
+        if (np.isfinite(u).all() and np.abs(x[self.arm.theta_qpos]).max() <= self.theta_bound
+                and np.abs(x[m.nq:]).max() <= QVEL_BOUND):
+            return None
         return divergence(np.stack([x_before, x]), u[None], 0, self.arm.theta_qpos, m_nq=m.nq,
                           theta_bound=self.theta_bound, dt=self.dt, t0=t)
 

@@ -152,7 +152,8 @@ class ElasticArmEnv(gym.Env):
         self._k = k + 1
         bound = self.scenario.theta_bound
         e = self.plant.data.qpos[self._theta] - self.ref[k + 1, 0]
-        e = np.clip(np.nan_to_num(e, nan=bound, posinf=bound, neginf=-bound), -bound, bound)
+        if bad is not None:
+            e = np.clip(np.nan_to_num(e, nan=bound, posinf=bound, neginf=-bound), -bound, bound)
         a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
         reward = -float(e @ e + self.torque_weight * (a @ a))
         terminated = bad is not None
