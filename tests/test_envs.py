@@ -170,3 +170,15 @@ def test_import_flexbench_stays_cheap_and_ids_register_in_any_order():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "(7,)"
+
+
+def test_the_example_of_docs_rl_runs():
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parent.parent / "docs" / "rl.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
+    assert len(blocks) == 1
+    scope: dict = {}
+    exec(blocks[0], scope)
+    assert scope["obs"].shape == (14,) and np.isfinite(scope["reward"]) and not scope["terminated"]
