@@ -13,9 +13,12 @@ tracking error in rad at k + 1, summed over joints)::
 
     r_k = -( |e_{k+1}|^2 + torque_weight * |a_k|^2 )
 
-An episode is truncated after the scenario's ``n_steps`` actions (its duration) and terminated when
-the plant diverges (``|theta| > theta_bound``, a non-finite state, runaway velocities); the errors
-of the reward are bounded by ``theta_bound`` there, and the final observation is made finite.
+An episode is truncated after the scenario's ``n_steps`` actions (its duration; the observation
+after the last action is noise-free: the harness draws noise for ``n_steps`` instants only) and
+terminated when the plant diverges (``|theta| > theta_bound``, a non-finite state, runaway
+velocities); the errors of the reward are bounded by ``theta_bound`` there, and the final
+observation is made finite. ``info`` holds ``t`` (s), ``tau`` (the commanded torque, N m), ``error``
+(rad) and, at a divergence, ``status`` and ``message``.
 """
 
 from __future__ import annotations
