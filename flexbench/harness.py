@@ -27,12 +27,13 @@ from .errors import FlexbenchError, describe, reraise_interrupt
 from .identify import IdentificationResult, identify
 from .metrics import episode_metrics
 from .nominal import NominalModel
-from .plant import EpisodeTimeout, Plant
+from .plant import EpisodeTimeout, Plant, PlantRun
 from .reference import sample_reference
 from .scenario import ControllerSpec, Scenario
 
 __all__ = ["Episode", "ScenarioRuntime", "run_episode", "runtime_for", "plant_arm", "clear_caches",
-           "episode_streams", "DEFAULT_EPISODE_TIMEOUT"]
+           "episode_streams", "episode_inputs", "EpisodeInputs", "assemble_episode",
+           "DEFAULT_EPISODE_TIMEOUT"]
 
 #: Default wall-clock limit of one episode (s): generous (a 5 s episode of the built-in controllers
 #: takes well under 5 s); a controller slower than that is reported with status ``timeout``.
@@ -185,21 +186,47 @@ def run_episode(scenario: Scenario, controller: ControllerSpec | str | Controlle
             except BaseException as exc:  # noqa: BLE001  (a plug-in's constructor may do anything)
                 reraise_interrupt(exc)
                 return _failed(rt, name, seed, f"controller construction failed: {_describe(exc)}", start)
-        noise_rng, ctrl_rng, torque_rng, push_rng = episode_streams(seed)
-        N = len(rt.times)
-        noise = plant.draw_noise(noise_rng, N)
-        W, P = draw_disturbances(scenario.disturbance, torque_rng, push_rng, N, arm.n, plant.dt)
+        inputs = episode_inputs(rt, seed)
         plant.reset(rt.ref[0, 0])
-        context = Context(nominal=rt.nominal, dt=plant.dt, layout=plant.layout, n_joints=arm.n, rng=ctrl_rng,
-                          n_steps=N, ref0=np.array(rt.ref[0]), identify=lambda: rt.identification().shaping)
         try:
-            ctrl.reset(context)
+            ctrl.reset(inputs.context)
         except BaseException as exc:  # noqa: BLE001  (a user's controller may raise anything)
             reraise_interrupt(exc)
             status = "timeout" if isinstance(exc, EpisodeTimeout) else "error"
             return _failed(rt, name, seed, f"controller reset failed: {_describe(exc)}", start, status)
-        run = plant.run(ctrl.step, rt.times, rt.ref, noise, ctrl.telemetry, deadline_ns=deadline,
-                        torque_noise=W, pushes=P)
+        run = plant.run(ctrl.step, rt.times, rt.ref, inputs.noise, ctrl.telemetry, deadline_ns=deadline,
+                        torque_noise=inputs.torque_noise, pushes=inputs.pushes)
+    return assemble_episode(rt, name, seed, run, ctrl.telemetry_slices, time.perf_counter() - start)
+
+
+@dataclass
+class EpisodeInputs:
+    """What an episode draws from its seed (:func:`episode_streams`), the same in the per-episode and
+    the batched runs."""
+
+    noise: np.ndarray                 #: (N, n_y) measurement noise
+    torque_noise: np.ndarray | None   #: (N, n) torque noise on the motors (N m)
+    pushes: np.ndarray | None         #: (N, n) pushes on the links (N m)
+    context: Context                  #: what the controller is given at reset
+
+
+def episode_inputs(rt: ScenarioRuntime, seed: int) -> EpisodeInputs:
+    """The random draws and the controller's context of episode ``seed`` of ``rt``'s scenario."""
+    plant, arm, scenario = rt.plant, rt.plant_arm, rt.scenario
+    noise_rng, ctrl_rng, torque_rng, push_rng = episode_streams(seed)
+    N = len(rt.times)
+    noise = plant.draw_noise(noise_rng, N)
+    W, P = draw_disturbances(scenario.disturbance, torque_rng, push_rng, N, arm.n, plant.dt)
+    context = Context(nominal=rt.nominal, dt=plant.dt, layout=plant.layout, n_joints=arm.n, rng=ctrl_rng,
+                      n_steps=N, ref0=np.array(rt.ref[0]), identify=lambda: rt.identification().shaping)
+    return EpisodeInputs(noise, W, P, context)
+
+
+def assemble_episode(rt: ScenarioRuntime, name: str, seed: int, run: PlantRun,
+                     telemetry_slices: dict[str, slice], wall_time: float) -> Episode:
+    """The :class:`Episode` (series and metrics) of one run of ``rt``'s scenario (shared by
+    :func:`run_episode` and :mod:`flexbench.batch`)."""
+    scenario, plant, arm = rt.scenario, rt.plant, rt.plant_arm
     m = run.n_samples
     t = rt.times[:m]
     theta = run.qpos[:, arm.theta_qpos]
@@ -208,7 +235,7 @@ def run_episode(scenario: Scenario, controller: ControllerSpec | str | Controlle
     deflection = phi - theta
     telemetry = {}
     if run.telemetry is not None:
-        telemetry = {k: run.telemetry[:, sl] for k, sl in ctrl.telemetry_slices.items() if sl.stop > sl.start}
+        telemetry = {k: run.telemetry[:, sl] for k, sl in telemetry_slices.items() if sl.stop > sl.start}
     metrics = episode_metrics(t, theta, theta_d, run.tau, deflection, run.compute_ns, plant.dt,
                               scenario.reference.t_end, run.status == "ok")
     return Episode(
@@ -217,7 +244,7 @@ def run_episode(scenario: Scenario, controller: ControllerSpec | str | Controlle
         phi=phi, phi_dot=run.qvel[:, arm.phi_dof], theta_d=theta_d, tau=run.tau, tau_cmd=run.tau_cmd,
         spring_torque=deflection * arm.stiffness, y=run.y, y_labels=plant.layout.labels, telemetry=telemetry,
         compute_ns=run.compute_ns, qpos=run.qpos, dt=plant.dt, t_motion_end=scenario.reference.t_end,
-        wall_time=time.perf_counter() - start,
+        wall_time=wall_time,
     )
 
 

@@ -33,7 +33,7 @@ from .arm import ArmModel, fast_index
 from .errors import ScenarioError, describe
 from .measurement import MeasurementSpec, quantize
 
-__all__ = ["Plant", "PlantRun", "measurement_matrix", "EpisodeTimeout", "QVEL_BOUND", "divergence"]
+__all__ = ["Plant", "PlantRun", "measurement_matrix", "EpisodeTimeout", "QVEL_BOUND", "divergence", "mujoco_note"]
 
 # Divergence and torque checks run once per block of control steps, vectorised over the block.
 _BLOCK = 256
@@ -332,10 +332,23 @@ class Plant:
             finally:
                 link_frc[:] = 0.0
         if status == "diverged" and caught.messages:
-            message += f" (MuJoCo: {' '.join(caught.messages[0].split())})"
+            message += mujoco_note(caught.messages[0])
         T[:] = T_list
-        ys = Xf[:k_end]                                   # what the sensors read at each instant
-        y = self.sense(ys, noise[:k_end])
+        return self.record(status, message, k_end, times, Xf, Uf, noise, torque_noise, ACT, T, TEL)
+
+    def record(self, status: str, message: str, k_end: int, times: np.ndarray, Xf: np.ndarray, Uf: np.ndarray,
+               noise: np.ndarray, torque_noise: np.ndarray | None, ACT: np.ndarray | None, T: np.ndarray,
+               TEL: np.ndarray | None) -> PlantRun:
+        """The :class:`PlantRun` of one episode's loop (shared by :meth:`run` and :mod:`flexbench.batch`).
+
+        ``Xf`` (N + 1 + d_m, nq + nv): the states with the d_m leading copies of the initial one;
+        ``Uf`` (N + d_a, n): the commands after d_a rows of the hold torque; ``ACT`` (N, n) the
+        actuators' state or None; ``T`` (N,) int64 wall times (ns); ``TEL`` (N, n_tel) or None; only
+        the first ``k_end`` instants are kept.
+        """
+        nq, N, dm, da = self.model.nq, len(times), self.measurement_delay, self.delay
+        X, U = Xf[dm:], Uf[da:]
+        y = self.sense(Xf[:k_end], noise[:k_end])            # what the sensors read at each instant
         applied = self._applied(Uf[:k_end], None if torque_noise is None else torque_noise[:k_end],
                                 None if ACT is None else ACT[:k_end])
         t_end = float(times[k_end - 1] + self.dt) if k_end else 0.0
@@ -344,8 +357,8 @@ class Plant:
         X = X[:k_end]
         return PlantRun(
             status=status, message=message, n_samples=k_end, qpos=X[:, :nq].copy(), qvel=X[:, nq:].copy(),
-            tau_cmd=U[:k_end].copy(), tau=applied, y=y, compute_ns=T[:k_end],
-            telemetry=None if TEL is None else TEL[:k_end], t_end=t_end,
+            tau_cmd=U[:k_end].copy(), tau=applied, y=y, compute_ns=np.array(T[:k_end], dtype=np.int64),
+            telemetry=None if TEL is None else np.array(TEL[:k_end]), t_end=t_end,
         )
 
     def _applied(self, commands: np.ndarray, torque_noise: np.ndarray | None, act: np.ndarray | None) -> np.ndarray:
@@ -398,6 +411,11 @@ def divergence(X: np.ndarray, U: np.ndarray, k0: int, theta_qpos: np.ndarray, *,
                 else f"|qvel| > {QVEL_BOUND:g} rad/s")
         return ("diverged", f"plant diverged at t = {at(k_x):.4f} s: {what}", k_x)
     return None
+
+
+def mujoco_note(warning: str) -> str:
+    """MuJoCo's first warning of a diverged episode, as the suffix of its status message."""
+    return f" (MuJoCo: {' '.join(warning.split())})"
 
 
 def measurement_matrix(arm: ArmModel, channels: tuple[str, ...]) -> np.ndarray:
