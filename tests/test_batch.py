@@ -1,0 +1,150 @@
+"""Batched episodes (flexbench.batch) against the per-episode path, controller by controller."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+from mujoco import batch as mj_batch
+
+from flexbench.arm import ArmOverrides, load_arm
+from flexbench.batch import run_batch, structure_key
+from flexbench.controllers.base import BatchController, registry
+from flexbench.disturbance import DisturbanceSpec
+from flexbench.harness import run_episode
+from flexbench.measurement import MeasurementSpec
+from flexbench.reference import ReferenceSpec
+from flexbench.results import NONDETERMINISTIC_COLUMNS
+from flexbench.scenario import ControllerSpec, Scenario
+
+BUILTINS = ["rigid", "slow", "composite", "stochastic", "pd-gravity", "pd-online-gravity", "inverse-dynamics-pd",
+            "feedback-linearization", "torque-passivity", "input-shaping", "mpc"]
+CHANNELS = {"torque-passivity": ("theta", "phi", "tau_j"), "feedback-linearization": ("theta", "phi"),
+            "mpc": ("theta", "phi")}
+
+
+def _scenarios(model: str, n: int, rough: bool, channels: tuple[str, ...]) -> list[Scenario]:
+    """n scenarios of one structure that differ in parameter values (eps, noise)."""
+    out = []
+    for i in range(n):
+        eps = 0.01 * (0.8 + 0.2 * i) if model == "single_link" else None
+        plant = ArmOverrides(eps=eps)
+        kw = {}
+        if rough:
+            plant = ArmOverrides(eps=eps, link_friction=0.02, rotor_friction=0.01, actuator_lag=0.002)
+            kw = dict(delay=1, measurement_delay=1,
+                      disturbance=DisturbanceSpec(torque_noise=0.01, pushes=2, push_torque=0.5, push_width=0.02))
+        meas = MeasurementSpec(channels, 1e-4 * (1 + i), counts_per_rev=(4096 if rough else 0))
+        out.append(Scenario(name=f"{model}-{i}", model=model, plant=plant, measurement=meas, duration=0.3,
+                            reference=ReferenceSpec(kind="quintic", theta0=0.0, d=0.5, t_m=0.2), **kw))
+    return out
+
+
+def _same(a, b) -> None:
+    assert (a.status, a.message, a.seed, a.scenario) == (b.status, b.message, b.seed, b.scenario)
+    for f in ("theta", "phi", "theta_dot", "phi_dot", "tau", "tau_cmd", "y"):
+        x, z = getattr(a, f), getattr(b, f)
+        assert x.shape == z.shape, f
+        np.testing.assert_allclose(x, z, rtol=0, atol=1e-9, err_msg=f)
+    assert a.telemetry.keys() == b.telemetry.keys()
+    for k in a.telemetry:
+        if k.endswith("_us"):
+            continue                              # wall time (mpc's solve_us)
+        np.testing.assert_allclose(a.telemetry[k], b.telemetry[k], rtol=1e-9, atol=1e-9, err_msg=k)
+    for k, v in a.metrics.items():
+        if k in NONDETERMINISTIC_COLUMNS:
+            continue                              # wall time
+        w = b.metrics[k]
+        assert (np.isnan(v) and np.isnan(w)) or abs(v - w) <= 1e-9 * max(1.0, abs(w)), (k, v, w)
+
+
+def _compare(scens, spec, seeds):
+    batched = run_batch(scens, spec, seeds)
+    for s, seed, ep in zip(scens, seeds, batched):
+        _same(ep, run_episode(s, spec, seed))
+    return batched
+
+
+def test_batch_step_is_mj_step_bitwise():
+    """The physics of a batch (per-simulation models, friction constraints, actuator lag) is a loop of
+    mj_step on separate MjData, bit for bit."""
+    arms = [load_arm("single_link", ArmOverrides(eps=e, link_friction=0.05, rotor_friction=0.02, actuator_lag=0.01))
+            for e in (0.005, 0.01, 0.02)]
+    ds = [mujoco.MjData(a.model) for a in arms]
+    sim = mj_batch.Batch(arms[0].model, nsim=3, nthread=1)
+    sim.set_models([a.model for a in arms])
+    for d, a in zip(ds, arms):
+        d.qpos[:] = [0.1, 0.12]
+        mujoco.mj_forward(a.model, d)
+    sim.bind("qpos")[:] = [d.qpos for d in ds]
+    u = np.random.default_rng(0).normal(size=(500, 3))
+    for k in range(500):
+        for b, (d, a) in enumerate(zip(ds, arms)):
+            d.ctrl[:] = u[k, b]
+            mujoco.mj_step(a.model, d)
+        sim.bind("ctrl")[:, 0] = u[k]
+        sim.step()
+    got = np.c_[sim.bind("qpos"), sim.bind("qvel"), sim.bind("act")]
+    want = np.array([np.r_[d.qpos, d.qvel, d.act] for d in ds])
+    assert np.array_equal(got, want) and np.abs(want).max() > 0.01
+
+
+@pytest.mark.parametrize("name", BUILTINS)
+def test_every_builtin_batched_equals_per_episode(name):
+    assert name in registry() and issubclass(registry()[name], BatchController)
+    ch = CHANNELS.get(name, ("theta", "phi"))
+    scens = _scenarios("single_link", 3, rough=False, channels=ch)
+    _compare(scens + scens[:1], ControllerSpec(name), [1, 2, 3, 4])
+    two = _scenarios("two_link", 2, rough=(name in ("stochastic", "pd-gravity", "torque-passivity")), channels=ch)
+    _compare(two + two, ControllerSpec(name), [5, 6, 7, 8])
+
+
+@pytest.mark.parametrize("name", ["rigid", "stochastic", "pd-gravity", "composite"])
+def test_nonidealities_batched_equal_per_episode(name):
+    scens = _scenarios("single_link", 3, rough=True, channels=("theta", "phi"))
+    eps = _compare(scens, ControllerSpec(name), [11, 12, 13])
+    assert all(e.status == "ok" for e in eps)
+
+
+def test_a_diverging_episode_fails_alone():
+    good = _scenarios("single_link", 2, rough=False, channels=("theta", "phi"))
+    bad = dataclasses.replace(good[0], name="stiff-gain", theta_bound=0.05)     # leaves the bound at once
+    spec = ControllerSpec("pd-gravity", {"kp": 100.0, "kd": 40.0})
+    eps = _compare([good[0], bad, good[1]], spec, [1, 2, 3])
+    assert [e.status for e in eps] == ["ok", "diverged", "ok"]
+    assert eps[1].n_samples if hasattr(eps[1], "n_samples") else len(eps[1].t) < len(eps[0].t)
+
+
+class Fussy(BatchController):
+    """pd-style controller that raises at t = 0.1 s for episodes whose noise level is the largest."""
+
+    requires = ("theta",)
+
+    def reset_batch(self, contexts):
+        self.begin_batch(contexts)
+        self.n = contexts[0].n_joints
+        self.bad = np.array([c.layout.std("theta") > 2.5e-4 for c in contexts])
+
+    def step_batch(self, t, y, ref):
+        if t >= 0.1 and self.bad.any():
+            raise RuntimeError("bad row")
+        return 5.0 * (ref[:, 0, :] - y[:, :self.n])
+
+
+def test_a_controller_that_raises_for_one_row_fails_alone():
+    scens = _scenarios("single_link", 3, rough=False, channels=("theta", "phi"))
+    eps = _compare(scens, ControllerSpec("tests.test_batch:Fussy"), [1, 2, 3])
+    assert [e.status for e in eps] == ["ok", "ok", "error"]
+    assert "bad row" in eps[2].message
+
+
+def test_structure_key_groups_values_not_structure():
+    a, b = _scenarios("single_link", 2, rough=False, channels=("theta", "phi"))
+    assert structure_key(a) == structure_key(b)
+    assert structure_key(dataclasses.replace(a, plant=ArmOverrides(payload=0.1))) != structure_key(a)
+    assert structure_key(dataclasses.replace(a, plant=ArmOverrides(actuator_lag=0.01))) != structure_key(a)
+    assert structure_key(dataclasses.replace(a, delay=2)) != structure_key(a)
+    with pytest.raises(ValueError):
+        run_batch([a, dataclasses.replace(a, delay=2)], "rigid", [1, 2])
