@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 
+import flexbench.batch
+
 import mujoco
 import numpy as np
 import pytest
@@ -14,6 +16,7 @@ from flexbench.batch import run_batch, structure_key
 from flexbench.controllers.base import BatchController, registry
 from flexbench.disturbance import DisturbanceSpec
 from flexbench.harness import run_episode
+from flexbench.identify import IdentificationSpec
 from flexbench.measurement import MeasurementSpec
 from flexbench.reference import ReferenceSpec
 from flexbench.results import NONDETERMINISTIC_COLUMNS
@@ -38,7 +41,8 @@ def _scenarios(model: str, n: int, rough: bool, channels: tuple[str, ...]) -> li
                       disturbance=DisturbanceSpec(torque_noise=0.01, pushes=2, push_torque=0.5, push_width=0.02))
         meas = MeasurementSpec(channels, 1e-4 * (1 + i), counts_per_rev=(4096 if rough else 0))
         out.append(Scenario(name=f"{model}-{i}", model=model, plant=plant, measurement=meas, duration=0.3,
-                            reference=ReferenceSpec(kind="quintic", theta0=0.0, d=0.5, t_m=0.2), **kw))
+                            reference=ReferenceSpec(kind="quintic", theta0=0.0, d=0.5, t_m=0.2),
+                            identification=IdentificationSpec(duration=20.0), **kw))   # a shorter hammer test
     return out
 
 
@@ -60,8 +64,16 @@ def _same(a, b) -> None:
         assert (np.isnan(v) and np.isnan(w)) or abs(v - w) <= 1e-9 * max(1.0, abs(w)), (k, v, w)
 
 
-def _compare(scens, spec, seeds):
-    batched = run_batch(scens, spec, seeds)
+def _compare(scens, spec, seeds, fallbacks=0):
+    """Batched against per-episode; ``fallbacks`` episodes are expected on the per-episode path."""
+    calls = []
+    original = flexbench.batch.run_episode
+    flexbench.batch.run_episode = lambda *a, **k: calls.append(a) or original(*a, **k)
+    try:
+        batched = run_batch(scens, spec, seeds)
+    finally:
+        flexbench.batch.run_episode = original
+    assert len(calls) == fallbacks
     for s, seed, ep in zip(scens, seeds, batched):
         _same(ep, run_episode(s, spec, seed))
     return batched
@@ -114,7 +126,7 @@ def test_a_diverging_episode_fails_alone():
     spec = ControllerSpec("pd-gravity", {"kp": 100.0, "kd": 40.0})
     eps = _compare([good[0], bad, good[1]], spec, [1, 2, 3])
     assert [e.status for e in eps] == ["ok", "diverged", "ok"]
-    assert eps[1].n_samples if hasattr(eps[1], "n_samples") else len(eps[1].t) < len(eps[0].t)
+    assert len(eps[1].t) < len(eps[0].t)
 
 
 class Fussy(BatchController):
@@ -135,7 +147,7 @@ class Fussy(BatchController):
 
 def test_a_controller_that_raises_for_one_row_fails_alone():
     scens = _scenarios("single_link", 3, rough=False, channels=("theta", "phi"))
-    eps = _compare(scens, ControllerSpec("tests.test_batch:Fussy"), [1, 2, 3])
+    eps = _compare(scens, ControllerSpec("tests.test_batch:Fussy"), [1, 2, 3], fallbacks=3)
     assert [e.status for e in eps] == ["ok", "ok", "error"]
     assert "bad row" in eps[2].message
 
