@@ -21,6 +21,7 @@ from pathlib import Path
 
 from . import interrupts
 from .errors import FlexbenchError
+from .executors import DEFAULT_BATCH
 
 __all__ = ["main", "EXIT_OK", "EXIT_BAD_INPUT", "EXIT_FAILED_EPISODES", "EXIT_INTERRUPTED"]
 
@@ -70,6 +71,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=_nonnegative_int, help="suite seed, an integer >= 0 (episode seeds derive from it)")
     r.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1,
                    help="worker processes (default: all cores)")
+    r.add_argument("--batch", type=_positive_int, default=DEFAULT_BATCH, metavar="N",
+                   help=f"episodes of one controller and model structure stepped together (default {DEFAULT_BATCH}; "
+                        "1: one episode at a time); the results do not depend on it")
     r.add_argument("--executor", default="process", help="process (default), serial or ray")
     r.add_argument("--address", help="address of an existing Ray cluster (with --executor ray)")
     r.add_argument("--resume", metavar="DIR", help="complete the run in DIR: only the missing episodes run")
@@ -224,7 +228,7 @@ def _cmd_run(args) -> int:
     res = run_suite(suite, out, jobs=args.jobs, executor=args.executor, address=args.address,
                     resume=args.resume is not None, progress=progress, record=not args.no_recording,
                     report=not args.no_report,
-                    decimate=args.decimate, episode_timeout=args.episode_timeout)
+                    decimate=args.decimate, episode_timeout=args.episode_timeout, batch=args.batch)
     if res.interrupted:
         print(f"interrupted: {len(res.rows)} of {suite.n_episodes} episodes are in {out}; finish with "
               f"`flexbench run {args.suite} --resume {out}`", file=sys.stderr)

@@ -30,10 +30,13 @@ from typing import Any, Protocol
 
 from .errors import ScenarioError
 
-__all__ = ["Executor", "SerialExecutor", "ProcessExecutor", "RayExecutor", "WorkerCrash", "make_executor",
+__all__ = ["DEFAULT_BATCH", "Executor", "SerialExecutor", "ProcessExecutor", "RayExecutor", "WorkerCrash", "make_executor",
            "EXECUTORS"]
 
 EXECUTORS = ("process", "serial", "ray")
+#: Default episodes per unit of work (``--batch``, :func:`flexbench.runner.make_batches`); the
+#: measurement behind it is in docs/performance.md.
+DEFAULT_BATCH = 32
 
 
 @dataclass

@@ -31,7 +31,7 @@ from .controllers.base import make_controller
 from .digests import code_digest, controller_digest
 from .errors import FlexbenchError, IdentificationError, OutputError, ResultsError, ScenarioError
 from .estimation.shaping import ShapingFilter
-from .executors import EXECUTORS, WorkerCrash, make_executor
+from .executors import DEFAULT_BATCH, EXECUTORS, WorkerCrash, make_executor
 from .harness import DEFAULT_EPISODE_TIMEOUT, Episode, run_episode, runtime_for
 from .metrics import METRICS
 from .results import (Journal, atomic_write_text, file_stem, format_value, load_series, provenance,
@@ -39,7 +39,8 @@ from .results import (Journal, atomic_write_text, file_stem, format_value, load_
 from .rundir import RunDir
 from .scenario import ControllerSpec, Scenario, Suite, episode_seeds
 
-__all__ = ["Task", "TaskResult", "run_task", "run_suite", "evaluate_suite", "suite_hash", "suite_inputs",
+__all__ = ["Task", "TaskResult", "BatchTask", "run_task", "run_batch_task", "make_batches", "DEFAULT_BATCH",
+           "run_suite", "evaluate_suite", "suite_hash", "suite_inputs",
            "scenario_columns", "SuiteRun", "check_output_dir"]
 
 
@@ -190,12 +191,42 @@ def _row_tail(task: Task, row: dict) -> dict:
 
 def run_task(task: Task) -> TaskResult:
     """Run one episode and make its results row (the worker function of every executor)."""
-    suite = task.suite
-    scenario = suite.scenarios[task.scenario_index]
-    spec: ControllerSpec = suite.controllers[task.controller_index]
+    scenario = task.suite.scenarios[task.scenario_index]
+    _provide_shaping(task)
+    ep = run_episode(scenario, task.suite.controllers[task.controller_index], task.seed, timeout=task.timeout)
+    return _task_result(task, ep)
+
+
+@dataclass(frozen=True)
+class BatchTask:
+    """Episodes of one controller on scenarios of one structure, run together (:mod:`flexbench.batch`);
+    each keeps its own row, journal entry and series."""
+
+    tasks: tuple[Task, ...]
+
+
+def run_batch_task(bt: BatchTask) -> list[TaskResult]:
+    """Run a batch of episodes and make their results rows, in the batch's order."""
+    from .batch import run_batch
+
+    t0 = bt.tasks[0]
+    for task in bt.tasks:
+        _provide_shaping(task)
+    scenarios = [t.suite.scenarios[t.scenario_index] for t in bt.tasks]
+    episodes = run_batch(scenarios, t0.suite.controllers[t0.controller_index], [t.seed for t in bt.tasks],
+                         timeout=t0.timeout)
+    return [_task_result(t, ep) for t, ep in zip(bt.tasks, episodes)]
+
+
+def _provide_shaping(task: Task) -> None:
     if task.shaping is not None:
-        runtime_for(scenario).provide_identification(ShapingFilter.from_dict(task.shaping))
-    ep = run_episode(scenario, spec, task.seed, timeout=task.timeout)
+        runtime_for(task.suite.scenarios[task.scenario_index]).provide_identification(
+            ShapingFilter.from_dict(task.shaping))
+
+
+def _task_result(task: Task, ep: Episode) -> TaskResult:
+    """The results row of ``task``'s episode ``ep`` (its series written or kept when asked)."""
+    scenario = task.suite.scenarios[task.scenario_index]
     row = _row_head(task, ep.status)
     row.update(ep.metrics)
     row["t_end"] = ep.t_end
@@ -208,6 +239,61 @@ def run_task(task: Task) -> TaskResult:
         save_series(Path(task.out_dir), ep, task.seed_index)
         keep = None
     return TaskResult(row, keep, ident.shaping.to_dict() if ident is not None else None)
+
+
+def make_batches(tasks: list[Task], batch: int) -> list[Task | BatchTask]:
+    """The executor's units of work: ``tasks`` (canonical order) grouped into batches of at most
+    ``batch`` episodes that share a batched controller and a :func:`flexbench.batch.structure_key`;
+    episodes of a controller that is not a BatchController, and every episode when ``batch == 1``, stay
+    single tasks. Units come in the order of their first episode."""
+    from .batch import structure_key
+    from .controllers.base import BatchController, resolve_controller
+
+    if batch <= 1:
+        return list(tasks)
+    groups: dict[tuple, list[Task]] = {}
+    units: list[Task | BatchTask | list[Task]] = []
+    batched: dict[int, bool] = {}
+    for t in tasks:
+        j = t.controller_index
+        if j not in batched:
+            spec = t.suite.controllers[j]
+            batched[j] = issubclass(resolve_controller(spec.target), BatchController)
+        if not batched[j]:
+            units.append(t)
+            continue
+        key = (j, structure_key(t.suite.scenarios[t.scenario_index]))
+        group = groups.get(key)
+        if group is None or len(group) >= batch:
+            group = groups[key] = []
+            units.append(group)
+        group.append(t)
+    return [u if isinstance(u, Task) else u[0] if len(u) == 1 else BatchTask(tuple(u)) for u in units]
+
+
+def _results(unit: Task | BatchTask, res) -> list[tuple[Task, Any]]:
+    """``(task, TaskResult or WorkerCrash)`` of each episode of a finished unit of work."""
+    if isinstance(unit, Task):
+        return [(unit, res)]
+    if isinstance(res, WorkerCrash):
+        return [(t, res) for t in unit.tasks]
+    return list(zip(unit.tasks, res))
+
+
+def _run_units(ex, units: list[Task | BatchTask]):
+    """Run the units on ``ex``; yields ``(task, result)`` per episode, ``(None, None)`` as heartbeats.
+    The episodes of a batch whose worker crashed run again one by one, so that the episode that
+    crashes it is the only one marked."""
+    crashed: list[Task] = []
+    for unit, res in ex.run(_work, units):
+        if unit is None:
+            yield None, None
+        elif isinstance(unit, BatchTask) and isinstance(res, WorkerCrash):
+            crashed.extend(unit.tasks)
+        else:
+            yield from _results(unit, res)
+    if crashed:
+        yield from ex.run(_work, crashed)
 
 
 def identify_task(job: tuple[Suite, int]) -> tuple[int, dict | None, str]:
@@ -224,9 +310,12 @@ def _spec_identifies(spec: ControllerSpec) -> bool:
     return make_controller(spec.target, spec.param_dict).uses_identification()
 
 
-def _work(item: Task | tuple[Suite, int]):
-    """The worker function: an episode (a Task) or an identification experiment (suite, scenario)."""
-    return identify_task(item) if isinstance(item, tuple) else run_task(item)
+def _work(item: Task | BatchTask | tuple[Suite, int]):
+    """The worker function: an episode (a Task), a batch of them (a BatchTask) or an identification
+    experiment (suite, scenario)."""
+    if isinstance(item, tuple):
+        return identify_task(item)
+    return run_batch_task(item) if isinstance(item, BatchTask) else run_task(item)
 
 
 def _crash_row(task: Task, message: str) -> dict:
@@ -283,7 +372,7 @@ def planned_files(suite: Suite) -> list[str]:
 def run_suite(suite: Suite, out: Path, *, jobs: int = 1, executor: str = "process", address: str | None = None,
               resume: bool = False, progress: Callable[..., None] | None = None,
               snapshot_every: float = 2.0, record: bool = True, report: bool = True, decimate: int = 1,
-              episode_timeout: float | None = None) -> SuiteRun:
+              episode_timeout: float | None = None, batch: int = DEFAULT_BATCH) -> SuiteRun:
     """Run every missing episode of ``suite`` and write the results, recording and report to ``out``.
 
     Parameters
@@ -300,7 +389,11 @@ def run_suite(suite: Suite, out: Path, *, jobs: int = 1, executor: str = "proces
     episode_timeout : float, optional
         Wall-clock limit of one episode (s); default: the suite's ``episode_timeout``, else
         :data:`flexbench.harness.DEFAULT_EPISODE_TIMEOUT`.
+    batch : int
+        At most this many episodes of one batched controller on scenarios of one structure run together
+        (:func:`make_batches`; 1: every episode on its own). The results do not depend on it.
     """
+    _check_batch(batch)
     if executor not in EXECUTORS:
         raise ScenarioError(f"--executor {executor!r}: allowed: {', '.join(EXECUTORS)}")
     interrupts.clear()
@@ -330,7 +423,7 @@ def run_suite(suite: Suite, out: Path, *, jobs: int = 1, executor: str = "proces
             for i, sf in shaping.items():
                 _save_identification(out, suite.scenarios[i], sf)
             rows, n_run, interrupted = _run_episodes(suite, out, all_tasks, journal, ex, executor, shaping,
-                                                     progress, snapshot_every)
+                                                     progress, snapshot_every, batch)
         except KeyboardInterrupt:
             interrupted, rows, n_run = True, [], 0
             raise
@@ -350,13 +443,15 @@ def run_suite(suite: Suite, out: Path, *, jobs: int = 1, executor: str = "proces
 
 def evaluate_suite(suite: Suite, *, jobs: int = 1, executor: str = "process", address: str | None = None,
                    episode_timeout: float | None = None,
-                   progress: Callable[..., None] | None = None) -> list[dict]:
+                   progress: Callable[..., None] | None = None, batch: int = DEFAULT_BATCH) -> list[dict]:
     """Run every episode of ``suite`` and return its rows in canonical order, writing no file.
 
     The same episodes, rows and determinism as :func:`run_suite` (identification first, every
     executor, crash isolation, time limits), without the series, journal, report or recording: for
-    tools that evaluate many suites, such as the tuner. ``progress(done, total, failures, running=...)``.
+    tools that evaluate many suites, such as the tuner. ``progress(done, total, failures, running=...)``;
+    ``batch`` as for :func:`run_suite`.
     """
+    _check_batch(batch)
     if executor not in EXECUTORS:
         raise ScenarioError(f"--executor {executor!r}: allowed: {', '.join(EXECUTORS)}")
     timeout = episode_timeout if episode_timeout is not None else (suite.episode_timeout or DEFAULT_EPISODE_TIMEOUT)
@@ -368,7 +463,7 @@ def evaluate_suite(suite: Suite, *, jobs: int = 1, executor: str = "process", ad
         shaping = _identify(suite, ex, progress)
         tasks = [dataclasses.replace(t, shaping=shaping.get(t.scenario_index)) for t in tasks]
         failures = 0
-        for task, res in ex.run(_work, tasks):
+        for task, res in _run_units(ex, make_batches(tasks, batch)):
             if task is not None:
                 row = _crash_row(task, res.message) if isinstance(res, WorkerCrash) else res.row
                 rows[task.key] = row
@@ -378,6 +473,11 @@ def evaluate_suite(suite: Suite, *, jobs: int = 1, executor: str = "process", ad
     finally:
         ex.close()
     return sorted(rows.values(), key=lambda r: order[(r["scenario"], r["controller"], r["seed_index"])])
+
+
+def _check_batch(batch: int) -> None:
+    if isinstance(batch, bool) or not isinstance(batch, int) or batch < 1:
+        raise ScenarioError(f"--batch {batch!r}: must be a whole number of episodes >= 1")
 
 
 def _identify(suite: Suite, ex, progress) -> dict[int, dict]:
@@ -416,7 +516,7 @@ def _drop_unreadable_series(out: Path, suite: Suite, journal: Journal) -> None:
                 journal.discard(key)
 
 
-def _run_episodes(suite, out, all_tasks, journal, ex, executor, shaping, progress, snapshot_every):
+def _run_episodes(suite, out, all_tasks, journal, ex, executor, shaping, progress, snapshot_every, batch):
     todo = [t for t in all_tasks if t.key not in journal]
     meta = {"suite": suite.name, "description": suite.description, "source": suite.source,
             "suite_hash": journal.suite_hash, "seed": suite.seed, "seeds": suite.seeds, "report": suite.report,
@@ -445,7 +545,7 @@ def _run_episodes(suite, out, all_tasks, journal, ex, executor, shaping, progres
             # Local workers write the series themselves: the parent does not unpickle and compress them.
             todo = [dataclasses.replace(t, out_dir=str(out)) for t in todo]
         todo = [dataclasses.replace(t, shaping=shaping.get(t.scenario_index)) for t in todo]
-        for task, res in ex.run(_work, todo):
+        for task, res in _run_units(ex, make_batches(todo, batch)):
             if task is None:                              # a heartbeat
                 report_progress()
                 continue

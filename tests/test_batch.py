@@ -160,3 +160,66 @@ def test_structure_key_groups_values_not_structure():
     assert structure_key(dataclasses.replace(a, delay=2)) != structure_key(a)
     with pytest.raises(ValueError):
         run_batch([a, dataclasses.replace(a, delay=2)], "rigid", [1, 2])
+
+
+SUITE = """
+name = "batch-probe"
+seed = 3
+seeds = 3
+controllers = ["rigid", "pd-gravity", "tests.test_batch:Fussy", "tests.test_batch:PerEpisode"]
+
+[defaults]
+model = "single_link"
+duration = 0.3
+measurement = { channels = ["theta", "phi"], noise_std = 1e-4 }
+reference = { kind = "quintic", theta0 = 0.0, d = 0.5, t_m = 0.2 }
+disturbance = { torque_noise = 0.01 }
+
+[[scenario]]
+name = "eps"
+sweep = { eps_ratio = [0.8, 1.25] }
+
+[[scenario]]
+name = "noise"
+sweep = { "measurement.noise_std" = [1e-4, 3e-4] }
+
+[[scenario]]
+name = "lag"
+plant = { actuator_lag = 0.002 }
+"""
+
+
+class PerEpisode(Fussy.__mro__[1].__mro__[1]):   # a plain Controller, not a BatchController
+    """A user's per-episode controller in the same suite."""
+
+    def reset(self, context):
+        self.n = context.n_joints
+
+    def step(self, t, y, ref):
+        return 5.0 * (ref[0] - y[:self.n])
+
+
+def test_suite_results_do_not_depend_on_batch_size_workers_or_executor(tmp_path):
+    from flexbench.runner import evaluate_suite, make_batches, tasks_of
+    from flexbench.scenario import load_suite
+
+    path = tmp_path / "probe.toml"
+    path.write_text(SUITE)
+    suite = load_suite(str(path))
+    units = make_batches(tasks_of(suite), 4)
+    sizes = sorted(len(u.tasks) if hasattr(u, "tasks") else 1 for u in units)
+    # 5 scenarios x 3 seeds: eps+noise share a structure (12 episodes -> 4+4+4), lag is its own (3);
+    # the per-episode controller's 15 episodes stay single
+    assert sizes == sorted([1] * 15 + [3, 4, 4, 4] * 3)
+
+    def rows(**kw):   # NaN as a string: rows compare bit for bit, NaN included
+        out = evaluate_suite(suite, **kw)
+        return [{k: ("nan" if isinstance(v, float) and v != v else v) for k, v in r.items()
+                 if k not in NONDETERMINISTIC_COLUMNS} for r in out]
+
+    base = rows(batch=1, executor="serial")
+    assert len(base) == 60 and {r["status"] for r in base} == {"ok", "error"}
+    assert sum(r["status"] == "error" for r in base) == 3     # Fussy fails where noise_std > 2.5e-4 only
+    for kw in (dict(batch=4, executor="serial"), dict(batch=4, jobs=2), dict(batch=32, jobs=2)):
+        got = rows(**kw)
+        assert got == base, kw
