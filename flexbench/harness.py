@@ -174,7 +174,7 @@ def run_episode(scenario: Scenario, controller: ControllerSpec | str | Controlle
     start = time.perf_counter()
     deadline = None if timeout is None else time.perf_counter_ns() + int(timeout * 1e9)
     rt = runtime_for(scenario)
-    plant, arm = rt.plant, rt.plant_arm
+    plant = rt.plant
     with _alarm(None if timeout is None else timeout + _alarm_grace(timeout)):
         if isinstance(controller, Controller):
             ctrl, name = controller, label or controller.name or type(controller).__name__

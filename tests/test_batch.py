@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 
-import flexbench.batch
-
 import mujoco
 import numpy as np
 import pytest
 from mujoco import batch as mj_batch
 
+import flexbench.batch
 from flexbench.arm import ArmOverrides, load_arm
 from flexbench.batch import run_batch, structure_key
 from flexbench.controllers.base import BatchController, registry
@@ -37,8 +36,8 @@ def _scenarios(model: str, n: int, rough: bool, channels: tuple[str, ...]) -> li
         kw = {}
         if rough:
             plant = ArmOverrides(eps=eps, link_friction=0.02, rotor_friction=0.01, actuator_lag=0.002)
-            kw = dict(delay=1, measurement_delay=1,
-                      disturbance=DisturbanceSpec(torque_noise=0.01, pushes=2, push_torque=0.5, push_width=0.02))
+            kw = {"delay": 1, "measurement_delay": 1,
+                      "disturbance": DisturbanceSpec(torque_noise=0.01, pushes=2, push_torque=0.5, push_width=0.02)}
         meas = MeasurementSpec(channels, 1e-4 * (1 + i), counts_per_rev=(4096 if rough else 0))
         out.append(Scenario(name=f"{model}-{i}", model=model, plant=plant, measurement=meas, duration=0.3,
                             reference=ReferenceSpec(kind="quintic", theta0=0.0, d=0.5, t_m=0.2),
@@ -214,12 +213,12 @@ def test_suite_results_do_not_depend_on_batch_size_workers_or_executor(tmp_path)
 
     def rows(**kw):   # NaN as a string: rows compare bit for bit, NaN included
         out = evaluate_suite(suite, **kw)
-        return [{k: ("nan" if isinstance(v, float) and v != v else v) for k, v in r.items()
+        return [{k: ("nan" if isinstance(v, float) and np.isnan(v) else v) for k, v in r.items()
                  if k not in NONDETERMINISTIC_COLUMNS} for r in out]
 
     base = rows(batch=1, executor="serial")
     assert len(base) == 60 and {r["status"] for r in base} == {"ok", "error"}
     assert sum(r["status"] == "error" for r in base) == 3     # Fussy fails where noise_std > 2.5e-4 only
-    for kw in (dict(batch=4, executor="serial"), dict(batch=4, jobs=2), dict(batch=32, jobs=2)):
+    for kw in ({"batch": 4, "executor": "serial"}, {"batch": 4, "jobs": 2}, {"batch": 32, "jobs": 2}):
         got = rows(**kw)
         assert got == base, kw
