@@ -8,7 +8,12 @@
    controller, on the same model (the paper's single link, RK4 at 1 ms). Goal: ratio <= 1.5.
 2. Controller cost: µs per control step of each built-in controller (the harness times every call),
    mean and p99, on the paper's nominal scenario.
-3. With ``--suites``: the ``paper`` suite end to end (a fresh ``flexbench run paper``: identification,
+3. Batched Monte Carlo (:mod:`flexbench.batch`), on two worker processes: episode-steps/s of the paper's
+   ``stochastic`` controller batched (B = 64) against per-episode (target >= 100k batched); the
+   physics-only limit (the same batch with a zero-torque BatchController); a scan of the batch size;
+   every built-in controller's cost per control step at B = 1 and per episode-step at B = 64.
+4. With ``--suites``: the ``robustness`` suite end to end (episode phase, 2 workers) at ``--batch 1``
+   and the default batch, and the ``paper`` suite end to end (a fresh ``flexbench run paper``: identification,
    all episodes, figures, recording), and episodes/s of the ``paper-sweep`` suite's episode phase
    (identification and episodes, in fresh processes, report and recording excluded) at one and two
    workers.
@@ -32,7 +37,10 @@ import mujoco
 import numpy as np
 
 from flexbench.arm import load_arm
+from flexbench.batch import run_batch
 from flexbench.controllers import Context, Controller
+from flexbench.controllers.base import BatchController, register, registry
+from flexbench.executors import DEFAULT_BATCH
 from flexbench.harness import run_episode
 from flexbench.measurement import MeasurementSpec
 from flexbench.plant import Plant
@@ -48,6 +56,92 @@ class Zero(Controller):
 
     def step(self, t, y, ref):
         return self._u
+
+
+@register("zero-batch")
+class ZeroBatch(BatchController):
+    """Zero torque for B episodes: the physics-only limit of a batch."""
+
+    def reset_batch(self, contexts) -> None:
+        self.begin_batch(contexts)
+        self._u = np.zeros((len(contexts), contexts[0].n_joints))
+
+    def step_batch(self, t, y, ref):
+        return self._u
+
+
+def _nominal(duration: float):
+    import dataclasses
+
+    suite = load_suite("paper")
+    scen = next(s for s in suite.scenarios if s.name == "nominal")
+    return dataclasses.replace(scen, duration=duration), {c.name: c for c in suite.controllers}
+
+
+def _throughput_worker(job) -> tuple[float, int]:
+    """One worker's share: ``episodes`` episodes of ``spec`` in batches of ``B`` (B = 1: per episode);
+    returns (seconds, episode-steps). The scenario's runtime and identification are built first."""
+    from flexbench.executors import limit_blas_threads
+
+    limit_blas_threads(1)                                   # as the runner's workers
+    spec, B, episodes, duration, offset = job
+    scen, _ = _nominal(duration)
+    run_episode(scen, spec, 10_000 + offset)                # warm: runtime, identification
+    t0 = time.perf_counter()
+    for start in range(0, episodes, B):
+        seeds = list(range(offset + start, offset + min(start + B, episodes)))
+        if B == 1:
+            run_episode(scen, spec, seeds[0])
+        else:
+            run_batch([scen] * len(seeds), spec, seeds)
+    return time.perf_counter() - t0, episodes * scen.n_steps
+
+
+def throughput(spec, B: int, episodes: int, duration: float = 2.0, workers: int = 2) -> float:
+    """Episode-steps/s of ``spec`` on ``workers`` forked processes, each running ``episodes`` episodes
+    in batches of ``B`` (the slower worker decides)."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork")
+    with ctx.Pool(workers) as pool:
+        res = pool.map(_throughput_worker, [(spec, B, episodes, duration, 1000 * w) for w in range(workers)])
+    return sum(n for _, n in res) / max(t for t, _ in res)
+
+
+def batched_benchmarks(B: int = 64) -> dict:
+    """The batch figures of item 3 of the module docstring."""
+    _, specs = _nominal(1.0)
+    stoch = specs["stochastic"]
+    out = {"per_episode": throughput(stoch, 1, 8), "batched": throughput(stoch, B, B),
+           "physics": throughput("zero-batch", B, B), "physics_per_episode": throughput("zero-batch", 1, 16)}
+    out["scan"] = {b: throughput(stoch, b, max(b, 16)) for b in (1, 8, 32, 64, 128)}
+    return out
+
+
+def controller_batch_cost(B: int = 64, duration: float = 1.0) -> dict:
+    """Every built-in controller's mean cost per control step (µs) at B = 1 (the per-episode path) and
+    per episode-step in a batch of B, on the paper's nominal scenario cut to ``duration``."""
+    scen, specs = _nominal(duration)
+    res = {}
+    for name in sorted(n for n in registry() if n != "zero-batch"):
+        spec = specs.get(name, name)
+        run_episode(scen, spec, 0)                                  # warm
+        one = min(run_episode(scen, spec, s).metrics["compute_us_mean"] for s in (1, 2))
+        eps = run_batch([scen] * B, spec, list(range(B)))
+        ok = sum(e.status == "ok" for e in eps)
+        res[name] = (one, float(np.mean([e.metrics["compute_us_mean"] for e in eps])), ok)
+    return res
+
+
+def robustness_timing(batch: int, seeds: int | None = None) -> float:
+    """Seconds of the ``robustness`` suite's episode phase (identification and episodes, 2 workers,
+    no report or recording) in a fresh process at ``--batch batch``."""
+    code = ("import sys, time, dataclasses; from flexbench.scenario import load_suite; "
+            "from flexbench.runner import evaluate_suite; s = load_suite('robustness'); "
+            + (f"s = dataclasses.replace(s, seeds={seeds}); " if seeds else "")
+            + f"t = time.perf_counter(); evaluate_suite(s, jobs=2, batch={batch}); print(time.perf_counter() - t)")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+    return float(out.stdout.strip().splitlines()[-1])
 
 
 def harness_overhead(n_steps: int = 5000, pairs: int = 15) -> dict:
@@ -151,6 +245,9 @@ def parallel_ceiling(repeats: int = 3) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--suites", action="store_true", help="also time whole suites (about two minutes)")
+    ap.add_argument("--robustness-seeds", type=int, help="with --suites: seeds of the robustness suite "
+                    "(default: its 24)")
+    ap.add_argument("--batch", type=int, default=64, help="batch size of the batched figures (default 64)")
     args = ap.parse_args()
     h = harness_overhead()
     print(f"bare mj_step loop        {h['bare_us']:8.2f} us/step")
@@ -160,7 +257,24 @@ def main() -> None:
     print("cancels most of the shared machine's speed changes between runs):")
     for name, (mean, p99) in controller_cost().items():
         print(f"  {name:12s} {mean:8.1f} / {p99:8.1f}   = {mean / h['bare_us']:5.2f} mj_steps")
+    B = args.batch
+    b = batched_benchmarks(B)
+    print("batched Monte Carlo, 2 worker processes, paper nominal scenario (episode-steps/s):")
+    print(f"  stochastic per episode  {b['per_episode']:10.0f}")
+    print(f"  stochastic B = {B:<4d}     {b['batched']:10.0f}   = {b['batched'] / b['per_episode']:.2f}x per episode "
+          "(target >= 100k)")
+    print(f"  physics only, B = {B:<4d}  {b['physics']:10.0f}   (zero-torque batch; per episode "
+          f"{b['physics_per_episode']:.0f}); stochastic reaches {b['batched'] / b['physics']:.0%} of it")
+    print("  batch-size scan (stochastic): " + ", ".join(f"B={k}: {v:.0f}" for k, v in b["scan"].items()))
+    print(f"controller cost (us per control step at B = 1 / per episode-step at B = {B}; episodes ok of {B}):")
+    for name, (one, per, ok) in controller_batch_cost(B).items():
+        print(f"  {name:24s} {one:8.1f} / {per:8.2f}   = {one / per:5.1f}x   ({ok} ok)")
     if args.suites:
+        per = robustness_timing(1, args.robustness_seeds)
+        bat = robustness_timing(DEFAULT_BATCH, args.robustness_seeds)
+        seeds = f", {args.robustness_seeds} seeds" if args.robustness_seeds else ""
+        print(f"robustness suite episode phase (2 workers{seeds}): "
+              f"--batch 1 {per:.1f} s, --batch {DEFAULT_BATCH} {bat:.1f} s = {per / bat:.2f}x (target >= 4x)")
         s = suite_timings()
         print(f"paper suite end to end   {s['paper_end_to_end_s']:8.1f} s (goal < 20 s)")
         print(f"paper-sweep episodes/s   jobs 1: {s['episodes_per_s_jobs1']:.2f}, jobs 2: "

@@ -119,10 +119,39 @@ def _watch_parent(pid: int, period: float = 0.5) -> None:
     threading.Thread(target=watch, name="flexbench-parent-watchdog", daemon=True).start()
 
 
+def limit_blas_threads(n: int = 1) -> int:
+    """Set the thread count of every OpenBLAS already loaded in this process (numpy's and scipy's);
+    returns how many were set. A forked worker inherits its parent's BLAS thread pools, which the
+    ``*_NUM_THREADS`` variables no longer change; tiny LAPACK calls (an LQR design's Riccati solve)
+    run ~10x slower on a busy machine with threads that wait for a core."""
+    if not sys.platform.startswith("linux"):
+        return 0
+    try:
+        with open("/proc/self/maps") as f:
+            paths = {line.split()[-1] for line in f if "openblas" in line.lower() and line.rstrip().endswith(".so")}
+    except OSError:
+        return 0
+    done = 0
+    for path in sorted(paths):
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for sym in ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
+                    "openblas_set_num_threads64_", "openblas_set_num_threads"):
+            fn = getattr(lib, sym, None)
+            if fn is not None:
+                fn(int(n))
+                done += 1
+                break
+    return done
+
+
 def _worker_init(parent_pid: int) -> None:
     # One thread per worker: the cores are the pool's, not BLAS's.
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
+    limit_blas_threads(1)
     # The parent handles the user's Ctrl-C and stops the workers (SIGTERM ends one quietly); a
     # worker must not raise the parent's KeyboardInterrupt handler inherited through fork.
     signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -305,6 +305,9 @@ class NominalModel:
 # --------------------------------------------------------------------------------------------------
 
 
+_COMPILED: dict[tuple, tuple] = {}
+
+
 class InverseDynamics:
     """Link inverse dynamics of B nominal models at k states each, in one ``mj_inverse`` call.
 
@@ -325,14 +328,29 @@ class InverseDynamics:
         self.models = tuple(models)
         first = self.models[0]
         self.B, self.k, self.n = len(self.models), int(k), first.n
-        self.model = batch_model([m.arm for m in self.models], self.k)
-        self.data = mujoco.MjData(self.model)
-        arm = first.arm
         self._th_q, self._ph_q = first._th_q, first._ph_q
         self._th_v = first._th_v
+        # The compiled copies and the CSR positions depend only on the models and k: built once per
+        # process (batches of the next seeds of the same scenarios reuse them); the data is new.
+        key = (tuple(id(m.arm.model) for m in self.models), self.k)
+        cached = _COMPILED.get(key)
+        if cached is None:
+            cached = self._compile()
+            if len(_COMPILED) >= 16:
+                _COMPILED.clear()
+            _COMPILED[key] = cached
+        _, self.model, self._zero_entries, self._M_index = cached
+        self.data = mujoco.MjData(self.model)
+        self._bind()
+
+    def _compile(self) -> tuple:
+        """(the models, kept alive with their ids in the key; the batch MjModel; zero entries; M index)."""
+        first = self.models[0]
+        model = batch_model([m.arm for m in self.models], self.k)
+        arm = first.arm
         nv1, n = first.model.nv, self.n
         # CSR positions in data.M of the link block of every copy (lower triangle stored: (r, c), c <= r).
-        m = self.model
+        m = model
         idx = np.zeros((self.B * self.k, n, n), dtype=np.int64)
         for c in range(self.B * self.k):
             dofs = c * nv1 + arm.theta_dof
@@ -343,9 +361,8 @@ class InverseDynamics:
                     where = np.flatnonzero(m.M_colind[adr:adr + nnz] == col)
                     idx[c, i, j] = adr + where[0] if where.size else -1
         zero = (idx < 0).reshape(self.B, self.k, n, n)[:, 0]
-        self._zero_entries = zero if zero.any() else None        # links in separate branches
-        self._M_index = np.where(idx < 0, 0, idx).reshape(self.B, self.k, n, n)[:, 0].copy()
-        self._bind()
+        M_index = np.where(idx < 0, 0, idx).reshape(self.B, self.k, n, n)[:, 0].copy()
+        return self.models, model, (zero if zero.any() else None), M_index   # None: links in one branch
 
     def _bind(self) -> None:
         d, B, k = self.data, self.B, self.k
