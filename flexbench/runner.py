@@ -241,6 +241,10 @@ def _task_result(task: Task, ep: Episode) -> TaskResult:
     return TaskResult(row, keep, ident.shaping.to_dict() if ident is not None else None)
 
 
+#: Episode-steps in one batch at most (its time series are held in memory together: ~100 B each).
+MAX_BATCH_STEPS = 4_000_000
+
+
 def make_batches(tasks: list[Task], batch: int) -> list[Task | BatchTask]:
     """The executor's units of work: ``tasks`` (canonical order) grouped into batches of at most
     ``batch`` episodes that share a batched controller and a :func:`flexbench.batch.structure_key`;
@@ -262,9 +266,11 @@ def make_batches(tasks: list[Task], batch: int) -> list[Task | BatchTask]:
         if not batched[j]:
             units.append(t)
             continue
-        key = (j, structure_key(t.suite.scenarios[t.scenario_index]))
+        scenario = t.suite.scenarios[t.scenario_index]
+        key = (j, structure_key(scenario))
         group = groups.get(key)
-        if group is None or len(group) >= batch:
+        # a batch holds B episodes' series at once: at most MAX_BATCH_STEPS episode-steps
+        if group is None or len(group) >= min(batch, max(1, MAX_BATCH_STEPS // scenario.n_steps)):
             group = groups[key] = []
             units.append(group)
         group.append(t)

@@ -222,3 +222,28 @@ def test_suite_results_do_not_depend_on_batch_size_workers_or_executor(tmp_path)
     for kw in ({"batch": 4, "executor": "serial"}, {"batch": 4, "jobs": 2}, {"batch": 32, "jobs": 2}):
         got = rows(**kw)
         assert got == base, kw
+
+
+class Sleepy(BatchController):
+    """Slow enough that a batch of three overruns its limit of three episodes."""
+
+    requires = ("theta",)
+
+    def reset_batch(self, contexts):
+        self.begin_batch(contexts)
+        self.n = contexts[0].n_joints
+
+    def step_batch(self, t, y, ref):
+        import time
+
+        time.sleep(0.002)
+        return np.zeros((len(y), self.n))
+
+
+def test_a_batch_past_its_time_limit_gives_each_episode_its_own_limit():
+    scens = _scenarios("single_link", 3, rough=False, channels=("theta", "phi"))
+    spec = ControllerSpec("tests.test_batch:Sleepy")
+    eps = run_batch(scens, spec, [1, 2, 3], timeout=0.1)        # 300 steps x 2 ms = 0.6 s > 3 x 0.1 s
+    alone = [run_episode(s, spec, seed, timeout=0.1) for s, seed in zip(scens, [1, 2, 3])]
+    assert [e.status for e in eps] == [e.status for e in alone] == ["timeout"] * 3
+    assert all("wall-clock limit" in e.message for e in eps)
