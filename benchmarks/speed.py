@@ -39,7 +39,12 @@ import numpy as np
 from flexbench.arm import load_arm
 from flexbench.batch import run_batch
 from flexbench.controllers import Context, Controller
-from flexbench.controllers.base import BatchController, register, registry
+from flexbench.controllers.base import (
+    BatchController,
+    make_controller,
+    register,
+    registry,
+)
 from flexbench.executors import DEFAULT_BATCH
 from flexbench.harness import run_episode
 from flexbench.measurement import MeasurementSpec
@@ -121,10 +126,18 @@ def batched_benchmarks(B: int = 64) -> dict:
 def controller_batch_cost(B: int = 64, duration: float = 1.0) -> dict:
     """Every built-in controller's mean cost per control step (µs) at B = 1 (the per-episode path) and
     per episode-step in a batch of B, on the paper's nominal scenario cut to ``duration``."""
-    scen, specs = _nominal(duration)
+    import dataclasses
+
+    base, specs = _nominal(duration)
     res = {}
     for name in sorted(n for n in registry() if n != "zero-batch"):
         spec = specs.get(name, name)
+        # the channels the controller needs besides the paper's theta and phi (tau_j for torque-passivity)
+        need = tuple(c for c in make_controller(name).requires if c not in base.measurement.channels)
+        scen = base if not need else dataclasses.replace(base, measurement=dataclasses.replace(
+            base.measurement, channels=base.measurement.channels + need,
+            noise_std=base.measurement.noise_std + (base.measurement.noise_std[0],) * len(need),
+            counts_per_rev=0))
         run_episode(scen, spec, 0)                                  # warm
         one = min(run_episode(scen, spec, s).metrics["compute_us_mean"] for s in (1, 2))
         eps = run_batch([scen] * B, spec, list(range(B)))
