@@ -258,6 +258,7 @@ def make_batches(tasks: list[Task], batch: int) -> list[Task | BatchTask]:
     groups: dict[tuple, list[Task]] = {}
     units: list[Task | BatchTask | list[Task]] = []
     batched: dict[int, bool] = {}
+    structures: dict[int, tuple] = {}
     for t in tasks:
         j = t.controller_index
         if j not in batched:
@@ -267,7 +268,9 @@ def make_batches(tasks: list[Task], batch: int) -> list[Task | BatchTask]:
             units.append(t)
             continue
         scenario = t.suite.scenarios[t.scenario_index]
-        key = (j, structure_key(scenario))
+        if t.scenario_index not in structures:
+            structures[t.scenario_index] = structure_key(scenario)
+        key = (j, structures[t.scenario_index])
         group = groups.get(key)
         # a batch holds B episodes' series at once: at most MAX_BATCH_STEPS episode-steps
         if group is None or len(group) >= min(batch, max(1, MAX_BATCH_STEPS // scenario.n_steps)):
