@@ -41,8 +41,16 @@ from mujoco import batch as mj_batch
 from .arm import fast_index
 from .controllers.base import BatchController, make_controller
 from .errors import reraise_interrupt
-from .harness import (DEFAULT_EPISODE_TIMEOUT, Episode, _alarm, _alarm_grace, assemble_episode, episode_inputs,
-                      run_episode, runtime_for)
+from .harness import (
+    DEFAULT_EPISODE_TIMEOUT,
+    Episode,
+    _alarm,
+    _alarm_grace,
+    assemble_episode,
+    episode_inputs,
+    run_episode,
+    runtime_for,
+)
 from .measurement import quantize
 from .plant import _BLOCK, EpisodeTimeout, _MujocoWarnings, mujoco_note
 from .scenario import ControllerSpec, Scenario
@@ -125,6 +133,7 @@ class _Batch:
         self.timeout = timeout
         self.rts = [runtime_for(s) for s in scenarios]
         self.nthread = nthread
+        self.done: dict[int, Episode] = {}      # episodes that ended (frozen rows), by row
 
     def run(self) -> list[Episode | None]:
         """The batch's episodes; None for those to run again on the per-episode path."""
@@ -135,7 +144,7 @@ class _Batch:
             try:
                 return self._run(deadline)
             except (_Fallback, EpisodeTimeout):
-                return [None] * B
+                return [self.done.get(b) for b in range(B)]     # the frozen ones are final
 
     def _run(self, deadline: int) -> list[Episode | None]:
         rts, ctrl = self.rts, self.ctrl
@@ -191,9 +200,10 @@ class _Batch:
             [np.zeros(C.shape[1]) if q is None else q for q in quants])     # step 0: not quantized
         shape = (B, n)
         live = np.ones(B, dtype=bool)
+        n_live = B
         ids = None                       # the simulations stepped: all, or the live ones
-        k_end = np.full(B, N)
-        status, message = ["ok"] * B, [""] * B
+        self.inputs = inputs
+        self.arrays = {"Xf": Xf, "Uf": Uf, "ACT": ACT, "T": T, "TEL": TEL}
         warned: list[str | None] = [None] * B       # each episode's first MuJoCo warning
         printed = np.zeros(sim.warning.shape[:2], dtype=bool)
         clock = time.perf_counter_ns
@@ -221,7 +231,7 @@ class _Batch:
                     except BaseException as exc:  # noqa: BLE001  (which row failed is unknown)
                         reraise_interrupt(exc)
                         raise _Fallback from None
-                    T[k] = clock() - t0
+                    T[k] = (clock() - t0) // n_live    # the call's time, shared among the episodes it serves
                     if not ok:
                         raise _Fallback
                     U[k] = u
@@ -239,26 +249,29 @@ class _Batch:
                     rt = rts[b]
                     bad = rt.plant._check_block(X[:, b], U[:, b], k0, k1, times)
                     if bad is not None:
-                        status[b], message[b], k_end[b] = bad
-                        if status[b] == "diverged" and warned[b] is not None:
-                            message[b] += mujoco_note(warned[b])
+                        st, msg, kb = bad
+                        if st == "diverged" and warned[b] is not None:
+                            msg += mujoco_note(warned[b])
                         live[b] = False
+                        n_live -= 1
+                        self._finish(b, st, msg, kb)
                 if not live.all():
                     if not live.any():
                         break
                     ids = np.flatnonzero(live)
                 k0 = k1
-        # The wall time of each call, shared among the episodes it served.
-        served = np.maximum(1, (np.arange(N)[:, None] < k_end[None, :]).sum(axis=1))
-        T //= served[:, None]
-        episodes: list[Episode | None] = []
-        wall = (time.perf_counter() - self.start) / B
-        for b, (rt, inp) in enumerate(zip(rts, inputs)):
-            run = rt.plant.record(status[b], message[b], int(k_end[b]), times, Xf[:, b], Uf[:, b], inp.noise,
-                                  inp.torque_noise, None if ACT is None else ACT[:, b], T[:, b],
-                                  None if TEL is None else TEL[:, b])
-            episodes.append(assemble_episode(rt, self.spec.name, self.seeds[b], run, ctrl.telemetry_slices, wall))
-        return episodes
+        for b in np.flatnonzero(live):
+            self._finish(b, "ok", "", N)
+        return [self.done[b] for b in range(B)]
+
+    def _finish(self, b: int, status: str, message: str, k_end: int) -> None:
+        """Episode ``b``'s record and :class:`Episode` from the batch's arrays (its row is final)."""
+        rt, inp, a = self.rts[b], self.inputs[b], self.arrays
+        run = rt.plant.record(status, message, k_end, rt.times, a["Xf"][:, b], a["Uf"][:, b], inp.noise,
+                              inp.torque_noise, None if a["ACT"] is None else a["ACT"][:, b], a["T"][:, b],
+                              None if a["TEL"] is None else a["TEL"][:, b])
+        wall = (time.perf_counter() - self.start) / len(self.rts)
+        self.done[b] = assemble_episode(rt, self.spec.name, self.seeds[b], run, self.ctrl.telemetry_slices, wall)
 
 
 def _attribute(sim, messages: list[str], printed: np.ndarray, warned: list) -> None:
