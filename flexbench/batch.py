@@ -11,9 +11,9 @@ arithmetic; bit-identical physics):
   compiled model (``set_models``: parameter values may differ, e.g. a stiffness sweep) and keeps the
   whole ``mjSTATE_INTEGRATION`` state (warm start and actuator state included), so that a control
   period is ``n_sub`` calls of ``mj_step`` in MuJoCo's C loop, bit-identical to the per-episode
-  :meth:`~flexbench.plant.Plant.run` (checked in tests/test_batch.py). ``mujoco.rollout`` would lose
-  the solver's warm start between two calls (its state output has no ``qacc_warmstart``), which the
-  Coulomb friction's constraint rows need to stay bitwise;
+  :meth:`~flexbench.plant.Plant.run` (checked in tests/test_batch.py). ``mujoco.rollout``'s state
+  output has no ``qacc_warmstart``: one call per control period would restart the constraint
+  solver (Coulomb friction) cold each period (docs/performance.md);
 * each episode draws its noise, disturbances and controller generator from its own seed
   (:func:`~flexbench.harness.episode_inputs`), reads its measurement ``d_m`` periods late, applies its
   command ``d_a`` periods late, with its torque noise and pushes, exactly as ``Plant.run`` does;

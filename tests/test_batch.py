@@ -247,3 +247,27 @@ def test_a_batch_past_its_time_limit_gives_each_episode_its_own_limit():
     alone = [run_episode(s, spec, seed, timeout=0.1) for s, seed in zip(scens, [1, 2, 3])]
     assert [e.status for e in eps] == [e.status for e in alone] == ["timeout"] * 3
     assert all("wall-clock limit" in e.message for e in eps)
+
+
+@pytest.mark.parametrize("rough", [False, True])
+def test_rollout_one_period_per_call_matches_mj_step_on_the_single_link(rough):
+    """The fact docs/performance.md states about mujoco.rollout (cold solver start each call)."""
+    from mujoco import rollout
+
+    ov = ArmOverrides(link_friction=0.05, rotor_friction=0.02, actuator_lag=0.01) if rough else ArmOverrides()
+    m = load_arm("single_link", ov).model
+    d = mujoco.MjData(m)
+    d.qpos[:] = [0.1, 0.12]
+    mujoco.mj_forward(m, d)
+    sig = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    x = np.empty(mujoco.mj_stateSize(m, sig))
+    mujoco.mj_getState(m, d, x, sig)
+    X, scratch = x[None].copy(), mujoco.MjData(m)
+    u = np.random.default_rng(0).normal(size=500) * 3
+    with rollout.Rollout(nthread=0) as r:
+        for k in range(500):
+            d.ctrl[:] = u[k]
+            mujoco.mj_step(m, d)
+            X = r.rollout(m, [scratch], X, np.full((1, 1, 1), u[k]), nstep=1)[0][:, 0].copy()
+    mujoco.mj_getState(m, d, x, sig)
+    assert np.array_equal(X[0, 1:], x[1:])        # all but the time
