@@ -271,3 +271,20 @@ def test_rollout_one_period_per_call_matches_mj_step_on_the_single_link(rough):
             X = r.rollout(m, [scratch], X, np.full((1, 1, 1), u[k]), nstep=1)[0][:, 0].copy()
     mujoco.mj_getState(m, d, x, sig)
     assert np.array_equal(X[0, 1:], x[1:])        # all but the time
+
+
+def test_cli_batch_option(tmp_path, capsys):
+    from flexbench.cli import main
+
+    assert main(["run", "paper", "--batch", "0", "--out", str(tmp_path / "x")]) == 2
+    assert "--batch" in capsys.readouterr().err
+    path = tmp_path / "probe.toml"
+    path.write_text(SUITE.replace('"tests.test_batch:Fussy", "tests.test_batch:PerEpisode"', ""))
+    for b in ("1", "4"):
+        assert main(["run", str(path), "--batch", b, "--jobs", "1", "--out", str(tmp_path / b), "--no-report",
+                     "--no-recording"]) == 0
+    import json
+
+    rows = [json.loads((tmp_path / b / "results.json").read_text())["rows"] for b in ("1", "4")]
+    strip = [[{k: v for k, v in r.items() if k not in NONDETERMINISTIC_COLUMNS} for r in rs] for rs in rows]
+    assert strip[0] == strip[1] and len(strip[0]) == 30
