@@ -288,3 +288,18 @@ def test_cli_batch_option(tmp_path, capsys):
     rows = [json.loads((tmp_path / b / "results.json").read_text())["rows"] for b in ("1", "4")]
     strip = [[{k: v for k, v in r.items() if k not in NONDETERMINISTIC_COLUMNS} for r in rs] for rs in rows]
     assert strip[0] == strip[1] and len(strip[0]) == 30
+
+
+def test_series_and_rows_are_bit_identical_at_any_batch_size(tmp_path):
+    """The runner's determinism test (tests/test_runner.py) between --batch 1 and --batch 4, on the
+    stored series too (bit for bit, all three controllers batched, two structures' worth of eps)."""
+    from tests.test_runner import assert_same_series, csv_rows, series_content, suite_file
+
+    from flexbench.runner import run_suite
+    from flexbench.scenario import load_suite
+
+    suite = load_suite(str(suite_file(tmp_path, controllers=("rigid", "slow", "pd-gravity", "stochastic"))))
+    for b in (1, 4):
+        run_suite(suite, tmp_path / str(b), jobs=1, record=False, report=False, batch=b)
+    assert csv_rows(tmp_path / "1") == csv_rows(tmp_path / "4")
+    assert_same_series(series_content(tmp_path / "4"), series_content(tmp_path / "1"))
