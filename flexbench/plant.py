@@ -23,6 +23,7 @@ with ``timeout`` past the wall-clock deadline.
 from __future__ import annotations
 
 import time
+from collections import deque
 from dataclasses import dataclass
 
 import mujoco
@@ -33,7 +34,7 @@ from .arm import ArmModel, fast_index
 from .errors import ScenarioError, describe
 from .measurement import MeasurementSpec, quantize
 
-__all__ = ["Plant", "PlantRun", "measurement_matrix", "EpisodeTimeout", "QVEL_BOUND", "divergence"]
+__all__ = ["Plant", "PlantRun", "measurement_matrix", "EpisodeTimeout", "QVEL_BOUND", "divergence", "mujoco_note"]
 
 # Divergence and torque checks run once per block of control steps, vectorised over the block.
 _BLOCK = 256
@@ -216,6 +217,54 @@ class Plant:
         """Motor torque that holds the rest pose set by :meth:`reset` (N m), shape (n,)."""
         return self._hold.copy()
 
+    # -- one control period at a time (the Gymnasium environment) ---------------------------
+
+    def begin_steps(self) -> None:
+        """Start a stepped run from the current state (after :meth:`reset`): the same sampled-data
+        loop as :meth:`run`, driven from outside, one :meth:`observe` / :meth:`advance` per instant.
+
+        The delay lines start as in :meth:`run`: the sensors read the initial state for the first
+        ``measurement_delay`` instants, the motors get the hold torque for the first ``delay`` ones.
+        """
+        x0 = np.concatenate((self.data.qpos, self.data.qvel))
+        self._x_line = deque([x0] * (self.measurement_delay + 1), maxlen=self.measurement_delay + 1)
+        self._u_line = deque([self._hold.copy() for _ in range(self.delay)])
+        self.data.ctrl[:] = self._hold
+
+    def observe(self, noise: np.ndarray) -> np.ndarray:
+        """The measurement at this instant with the noise ``noise`` (n_y,), shape (n_y,): the state
+        ``measurement_delay`` periods ago, sensed as in :meth:`run`."""
+        return self.sense(self._x_line[0][None], noise[None])[0]
+
+    def advance(self, u: np.ndarray, torque_noise: np.ndarray | None = None,
+                push: np.ndarray | None = None, t: float = 0.0) -> tuple[str, str, int] | None:
+        """Integrate one control period from the instant ``t`` (s) with the command ``u`` (N m),
+        shape (n,).
+
+        The motors get the command of ``delay`` periods ago plus ``torque_noise``, the links
+        ``push`` (N m), as in :meth:`run`. Returns None, or ``(status, message, 1)`` when the
+        command is non-finite or the new state diverged (:func:`divergence`).
+        """
+        m, d = self.model, self.data
+        u = np.asarray(u, dtype=float)
+        self._u_line.append(u.copy())
+        acting = self._u_line.popleft()
+        d.ctrl[:] = acting if torque_noise is None else acting + torque_noise
+        th = self.arm.theta_dof
+        d.qfrc_applied[th] = 0.0 if push is None else push
+        x_before = self._x_line[-1]
+        with _MujocoWarnings():
+            mujoco.mj_step(m, d, self.n_sub)
+        d.qfrc_applied[th] = 0.0
+        x = np.concatenate((d.qpos, d.qvel))
+        self._x_line.append(x)
+        # the cheap test first; divergence() (the loop's own test) names the failure
+        if (np.isfinite(u).all() and np.abs(x[self.arm.theta_qpos]).max() <= self.theta_bound
+                and np.abs(x[m.nq:]).max() <= QVEL_BOUND):
+            return None
+        return divergence(np.stack([x_before, x]), u[None], 0, self.arm.theta_qpos, m_nq=m.nq,
+                          theta_bound=self.theta_bound, dt=self.dt, t0=t)
+
     # -- the sampled-data loop ---------------------------------------------------------------
 
     def run(self, policy, times: np.ndarray, ref: np.ndarray, noise: np.ndarray,
@@ -332,10 +381,23 @@ class Plant:
             finally:
                 link_frc[:] = 0.0
         if status == "diverged" and caught.messages:
-            message += f" (MuJoCo: {' '.join(caught.messages[0].split())})"
+            message += mujoco_note(caught.messages[0])
         T[:] = T_list
-        ys = Xf[:k_end]                                   # what the sensors read at each instant
-        y = self.sense(ys, noise[:k_end])
+        return self.record(status, message, k_end, times, Xf, Uf, noise, torque_noise, ACT, T, TEL)
+
+    def record(self, status: str, message: str, k_end: int, times: np.ndarray, Xf: np.ndarray, Uf: np.ndarray,
+               noise: np.ndarray, torque_noise: np.ndarray | None, ACT: np.ndarray | None, T: np.ndarray,
+               TEL: np.ndarray | None) -> PlantRun:
+        """The :class:`PlantRun` of one episode's loop (shared by :meth:`run` and :mod:`flexbench.batch`).
+
+        ``Xf`` (N + 1 + d_m, nq + nv): the states with the d_m leading copies of the initial one;
+        ``Uf`` (N + d_a, n): the commands after d_a rows of the hold torque; ``ACT`` (N, n) the
+        actuators' state or None; ``T`` (N,) int64 wall times (ns); ``TEL`` (N, n_tel) or None; only
+        the first ``k_end`` instants are kept.
+        """
+        nq, N, dm, da = self.model.nq, len(times), self.measurement_delay, self.delay
+        X, U = Xf[dm:], Uf[da:]
+        y = self.sense(Xf[:k_end], noise[:k_end])            # what the sensors read at each instant
         applied = self._applied(Uf[:k_end], None if torque_noise is None else torque_noise[:k_end],
                                 None if ACT is None else ACT[:k_end])
         t_end = float(times[k_end - 1] + self.dt) if k_end else 0.0
@@ -344,8 +406,8 @@ class Plant:
         X = X[:k_end]
         return PlantRun(
             status=status, message=message, n_samples=k_end, qpos=X[:, :nq].copy(), qvel=X[:, nq:].copy(),
-            tau_cmd=U[:k_end].copy(), tau=applied, y=y, compute_ns=T[:k_end],
-            telemetry=None if TEL is None else TEL[:k_end], t_end=t_end,
+            tau_cmd=U[:k_end].copy(), tau=applied, y=y, compute_ns=np.array(T[:k_end], dtype=np.int64),
+            telemetry=None if TEL is None else np.array(TEL[:k_end]), t_end=t_end,
         )
 
     def _applied(self, commands: np.ndarray, torque_noise: np.ndarray | None, act: np.ndarray | None) -> np.ndarray:
@@ -398,6 +460,11 @@ def divergence(X: np.ndarray, U: np.ndarray, k0: int, theta_qpos: np.ndarray, *,
                 else f"|qvel| > {QVEL_BOUND:g} rad/s")
         return ("diverged", f"plant diverged at t = {at(k_x):.4f} s: {what}", k_x)
     return None
+
+
+def mujoco_note(warning: str) -> str:
+    """MuJoCo's first warning of a diverged episode, as the suffix of its status message."""
+    return f" (MuJoCo: {' '.join(warning.split())})"
 
 
 def measurement_matrix(arm: ArmModel, channels: tuple[str, ...]) -> np.ndarray:

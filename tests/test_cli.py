@@ -4,9 +4,11 @@ subprocess calls): list, run, identify, report, view, and one-line errors with e
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -15,7 +17,8 @@ from pathlib import Path
 import pytest
 
 from flexbench.cli import main
-from flexbench.scenario import episode_seeds
+from flexbench.errors import ScenarioError
+from flexbench.scenario import episode_seeds, load_suite
 
 FLEXBENCH = str(Path(sys.executable).with_name("flexbench"))
 RESULT_FILES = ("results.csv", "results.json", "results.parquet", "episodes.jsonl", "report.md")
@@ -92,6 +95,32 @@ def test_list(capsys):
         assert line in ctrls, line
     suites = out[out.index("Suites:"):]
     assert "\n  paper " in suites and "\n  paper-sweep " in suites
+
+
+def test_list_shows_every_controller_with_search_ranges_in_100_columns(capsys):
+    from flexbench.controllers import registry, search_space
+
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert max(len(line) for line in out.splitlines()) <= 100
+    ctrls = out[out.index("Controllers"):out.index("Suites:")]
+    lines = ctrls.splitlines()
+    for name, cls in registry().items():
+        assert f"\n  {name} " in ctrls, name
+        block = lines[next(i for i, ln in enumerate(lines) if ln.startswith(f"  {name} ")) + 1:]
+        block = block[:next((i for i, ln in enumerate(block) if not ln.startswith("      ")), len(block))]
+        rows = {ln.split()[0]: ln for ln in block}
+        ranges = search_space(cls.Params)
+        for f in dataclasses.fields(cls.Params):
+            assert f.name in rows, (name, f.name)
+            # columns: name = default, type, and the search range for a tunable parameter only
+            columns = re.split(r"\s{2,}", rows[f.name].strip())
+            assert len(columns) == (3 if f.name in ranges else 2), rows[f.name]
+            if f.name in ranges:
+                assert columns[2] == str(ranges[f.name]), rows[f.name]
+    assert "policy = ''" in ctrls and "bandwidth = 20.0" in ctrls
+    mpc = [ln for ln in lines if ln.strip().startswith("q_theta =")][0]
+    assert mpc.endswith("[100, 1e+09] log")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -375,3 +404,26 @@ def test_view_missing_recording(tmp_path, capsys):
     assert_one_line_error(capsys.readouterr().err, "missing.rrd", "not found")
     assert main(["view", str(tmp_path)]) == 2          # a directory without any .rrd
     assert_one_line_error(capsys.readouterr().err, str(tmp_path), "no .rrd")
+
+
+def test_an_unknown_controller_names_its_source(tmp_path, capsys):
+    # given on the command line: the command line's error; in the file: the file's
+    p = suite_file(tmp_path, controllers=("rigid",))
+    assert main(["run", str(p), "--out", str(tmp_path / "o"), "--controllers", "rigid,nope"]) == 2
+    err = capsys.readouterr().err
+    assert_one_line_error(err, "--controllers", "'nope'", "allowed:")
+    assert str(p) not in err
+    (tmp_path / "q").mkdir()
+    q = suite_file(tmp_path / "q", controllers=("nope",))
+    assert main(["run", str(q), "--out", str(tmp_path / "o2")]) == 2
+    assert_one_line_error(capsys.readouterr().err, str(q), "'nope'", "allowed:")
+
+
+def test_suite_lookups_and_episode_seeds():
+    suite = load_suite("paper", controllers=["slow", "composite"])
+    assert suite.episode_seeds == episode_seeds(suite.seed, suite.seeds)
+    assert suite.scenario("mismatch").name == "mismatch"
+    assert suite.controller("composite").name == "composite"
+    for lookup, name in ((suite.scenario, "nope"), (suite.controller, "stochastic")):
+        with pytest.raises(ScenarioError, match=f"no \\w+ '{name}'; it has: "):
+            lookup(name)
