@@ -146,7 +146,7 @@ class Fussy(BatchController):
 
 def test_a_controller_that_raises_for_one_row_fails_alone():
     scens = _scenarios("single_link", 3, rough=False, channels=("theta", "phi"))
-    eps = _compare(scens, ControllerSpec("tests.test_batch:Fussy"), [1, 2, 3], fallbacks=3)
+    eps = _compare(scens, ControllerSpec("test_batch:Fussy"), [1, 2, 3], fallbacks=3)
     assert [e.status for e in eps] == ["ok", "ok", "error"]
     assert "bad row" in eps[2].message
 
@@ -165,7 +165,7 @@ SUITE = """
 name = "batch-probe"
 seed = 3
 seeds = 3
-controllers = ["rigid", "pd-gravity", "tests.test_batch:Fussy", "tests.test_batch:PerEpisode"]
+controllers = ["rigid", "pd-gravity", "test_batch:Fussy", "test_batch:PerEpisode"]
 
 [defaults]
 model = "single_link"
@@ -242,7 +242,7 @@ class Sleepy(BatchController):
 
 def test_a_batch_past_its_time_limit_gives_each_episode_its_own_limit():
     scens = _scenarios("single_link", 3, rough=False, channels=("theta", "phi"))
-    spec = ControllerSpec("tests.test_batch:Sleepy")
+    spec = ControllerSpec("test_batch:Sleepy")
     eps = run_batch(scens, spec, [1, 2, 3], timeout=0.1)        # 300 steps x 2 ms = 0.6 s > 3 x 0.1 s
     alone = [run_episode(s, spec, seed, timeout=0.1) for s, seed in zip(scens, [1, 2, 3])]
     assert [e.status for e in eps] == [e.status for e in alone] == ["timeout"] * 3
@@ -279,7 +279,7 @@ def test_cli_batch_option(tmp_path, capsys):
     assert main(["run", "paper", "--batch", "0", "--out", str(tmp_path / "x")]) == 2
     assert "--batch" in capsys.readouterr().err
     path = tmp_path / "probe.toml"
-    path.write_text(SUITE.replace('"tests.test_batch:Fussy", "tests.test_batch:PerEpisode"', ""))
+    path.write_text(SUITE.replace('"test_batch:Fussy", "test_batch:PerEpisode"', ""))
     for b in ("1", "4"):
         assert main(["run", str(path), "--batch", b, "--jobs", "1", "--out", str(tmp_path / b), "--no-report",
                      "--no-recording"]) == 0
@@ -293,7 +293,7 @@ def test_cli_batch_option(tmp_path, capsys):
 def test_series_and_rows_are_bit_identical_at_any_batch_size(tmp_path):
     """The runner's determinism test (tests/test_runner.py) between --batch 1 and --batch 4, on the
     stored series too (bit for bit, all three controllers batched, two structures' worth of eps)."""
-    from tests.test_runner import assert_same_series, csv_rows, series_content, suite_file
+    from test_runner import assert_same_series, csv_rows, series_content, suite_file
 
     from flexbench.runner import run_suite
     from flexbench.scenario import load_suite
