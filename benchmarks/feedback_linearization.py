@@ -26,6 +26,7 @@ from flexbench.harness import run_episode
 from flexbench.measurement import MeasurementSpec
 from flexbench.nominal import NominalModel
 from flexbench.scenario import ControllerSpec, Scenario, load_suite
+from flexbench.benchmarks.timing import bare_mj_step_us
 
 NAME = "feedback-linearization"
 ALL = ("theta", "phi", "theta_dot", "phi_dot", "tau_j", "tau_j_dot")
@@ -34,22 +35,12 @@ OBSERVER = ("theta", "phi")
 TWO_LINK = {"bandwidth": [20.0, 30.0], "accel_noise": 1e-2, "motor_noise": 1e-2}
 
 
-def bare_mj_step_us(n: int = 5000) -> float:
-    """µs per ``mj_step`` of the single link (RK4, 1 ms) in a bare Python loop."""
-    m = load_arm("single_link").model
-    d = mujoco.MjData(m)
-    t0 = time.perf_counter()
-    for _ in range(n):
-        mujoco.mj_step(m, d)
-    return (time.perf_counter() - t0) / n * 1e6
-
-
 def harness_cost(channels: tuple[str, ...], repeats: int = 7) -> tuple[float, float, float]:
     """(best controller µs/step, best bare mj_step µs, median of the paired ratios)."""
     scen = Scenario("fbl-speed", plant=ArmOverrides(eps=0.01), measurement=MeasurementSpec(channels, 1e-4))
     ctl, bare, ratio = [], [], []
     for seed in range(repeats):
-        b = bare_mj_step_us()
+        b = bare_mj_step_us(5000)
         c = run_episode(scen, NAME, seed).metrics["compute_us_mean"]
         ctl.append(c)
         bare.append(b)
@@ -71,7 +62,7 @@ def batched_cost(channels: tuple[str, ...], B: int = 64, steps: int = 500,
     ref[:, 3] = 1.0
     best = (np.inf, np.nan)
     for _ in range(repeats):
-        b = bare_mj_step_us()
+        b = bare_mj_step_us(5000)
         t0 = time.perf_counter()
         for _ in range(steps):
             ctrl.step_batch(0.0, y, ref)

@@ -34,19 +34,10 @@ from flexbench.measurement import MeasurementSpec
 from flexbench.nominal import NominalModel
 from flexbench.reference import ReferenceSpec, sample_reference
 from flexbench.scenario import ControllerSpec, Scenario
+from flexbench.benchmarks.timing import bare_mj_step_us
 
 NAMES = ("pd-gravity", "pd-online-gravity", "inverse-dynamics-pd")
 ALL = ("theta", "phi", "theta_dot", "phi_dot", "tau_j", "tau_j_dot")
-
-
-def bare_mj_step(n_steps: int = 3000) -> float:
-    """µs per ``mj_step`` of the single link in a bare Python loop."""
-    m = load_arm("single_link").model
-    d = mujoco.MjData(m)
-    t0 = time.perf_counter()
-    for _ in range(n_steps):
-        mujoco.mj_step(m, d)
-    return (time.perf_counter() - t0) / n_steps * 1e6
 
 
 def cost_single(repeats: int = 9) -> dict[str, tuple[float, float, float]]:
@@ -58,7 +49,7 @@ def cost_single(repeats: int = 9) -> dict[str, tuple[float, float, float]]:
     ratio: dict[str, list[float]] = {name: [] for name in NAMES}
     for seed in range(repeats):
         for name in NAMES:
-            bare = bare_mj_step()
+            bare = bare_mj_step_us(3000)
             u = run_episode(scen, name, seed).metrics["compute_us_mean"]
             us[name].append(u)
             ratio[name].append(u / bare)
@@ -166,7 +157,7 @@ def main() -> None:
           "before each episode: least and median ratio):")
     for name, (us, least, median) in cost_single().items():
         print(f"  {name:20s} {us:7.2f} us   {least:5.2f} / {median:5.2f} mj_steps")
-    print(f"  (bare mj_step of the single link now: {bare_mj_step():.2f} us)")
+    print(f"  (bare mj_step of the single link now: {bare_mj_step_us(3000):.2f} us)")
     w = cost_windows()
     print(f"step() at B = 1, least window of 200 calls (mj_step: {w['mj_step']:.2f} us):")
     for name in NAMES:

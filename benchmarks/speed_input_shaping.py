@@ -12,10 +12,9 @@ from __future__ import annotations
 
 import time
 
-import mujoco
 import numpy as np
 
-from flexbench.arm import ArmOverrides, load_arm
+from flexbench.arm import ArmOverrides
 from flexbench.controllers import Context, make_controller
 from flexbench.harness import run_episode, runtime_for
 from flexbench.identify import IdentificationSpec
@@ -23,6 +22,7 @@ from flexbench.measurement import MeasurementSpec
 from flexbench.nominal import NominalModel
 from flexbench.reference import ReferenceSpec, sample_reference
 from flexbench.scenario import ControllerSpec, Scenario
+from flexbench.benchmarks.timing import bare_mj_step_us
 
 SCENARIO = Scenario("speed-shaping", plant=ArmOverrides(eps=0.01), duration=3.0, reference=ReferenceSpec(t_m=2.0),
                     measurement=MeasurementSpec(("theta", "phi"), 1e-4),
@@ -32,16 +32,6 @@ VARIANTS = {
     "input-shaping zvd": ControllerSpec("input-shaping"),
     "input-shaping zv": ControllerSpec("input-shaping", (("shaper", "zv"),)),
 }
-
-
-def mj_step_us(n: int = 20000) -> float:
-    """µs per bare mj_step of the single link."""
-    m = load_arm("single_link").model
-    d = mujoco.MjData(m)
-    t0 = time.perf_counter()
-    for _ in range(n):
-        mujoco.mj_step(m, d)
-    return (time.perf_counter() - t0) / n * 1e6
 
 
 def batched_us(name: str, params: dict, B: int = 64, N: int = 2000, repeat: int = 3) -> float:
@@ -67,7 +57,7 @@ def main() -> None:
     runtime_for(SCENARIO).identification()          # the hammer test once, outside the timings
     times: dict[str, list[float]] = {"mj_step": [], **{k: [] for k in VARIANTS}}
     for rep in range(5):
-        times["mj_step"].append(mj_step_us())
+        times["mj_step"].append(bare_mj_step_us(20000))
         for label, spec in VARIANTS.items():
             times[label].append(run_episode(SCENARIO, spec, rep).metrics["compute_us_mean"])
     mj = min(times["mj_step"])
@@ -76,7 +66,7 @@ def main() -> None:
         print(f"  {label:18s} {min(v):7.2f} µs  = {min(v) / mj:4.2f} mj_steps")
     print("B = 64 (step_batch, per episode-step):")
     for name, params in [("input-shaping", {"mode": "nominal"}), ("pd-gravity", {})]:
-        print(f"  {name:18s} {batched_us(name, params):7.3f} µs   (mj_step now {mj_step_us():.2f} µs)")
+        print(f"  {name:18s} {batched_us(name, params):7.3f} µs   (mj_step now {bare_mj_step_us(20000):.2f} µs)")
 
 
 if __name__ == "__main__":

@@ -59,7 +59,9 @@ class ParamSource:
     file: bool = False
 
 
-def _read_toml(path: Path, where: str) -> dict:
+def read_toml(path: Path, where: str) -> dict:
+    """A TOML file's table; every way reading it can fail is a one-line :class:`ScenarioError` starting
+    with ``where``."""
     try:
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
@@ -84,7 +86,7 @@ def read_params_file(path: str | Path, where: str) -> ParamSource:
         How messages name the file, e.g. ``"--params results/tune/tuned.toml"``.
     """
     path = Path(path)
-    data = _read_toml(path, where)
+    data = read_toml(path, where)
     unknown = [k for k in data if k != "params"]
     if unknown:
         raise ScenarioError(f"{where}: unknown key {unknown[0]!r}; a parameters file holds [params.<controller>] "
@@ -145,7 +147,8 @@ def merge_params(controllers: Sequence[tuple[str, str]], sources: Sequence[Param
         In precedence order, lowest first.
     narrowed : bool
         Whether the controller list was given on the command line (``--controllers``): then a
-        non-strict source may hold tables for other controllers of its suite.
+        non-strict source may hold tables for other controllers of its suite, and an unknown name that
+        is not a variant of the file is reported as the option's error.
     where : str
         Prefix of the message when a controller itself cannot be found (the suite file).
 
@@ -167,7 +170,9 @@ def merge_params(controllers: Sequence[tuple[str, str]], sources: Sequence[Param
         try:
             resolve_controller(target or name)
         except FlexbenchError as exc:
-            raise type(exc)(f"{where}: {exc}" if where else str(exc)) from None
+            # a name given with --controllers (not a variant of the file) is the command line's error
+            src = "--controllers" if narrowed and not target else where
+            raise type(exc)(f"{src}: {exc}" if src else str(exc)) from None
     for src in sources:
         if src.file:
             if src.tables and not set(src.tables) & set(names):

@@ -61,11 +61,11 @@ import numpy as np
 from ._data import data_dir
 from .arm import OVERRIDE_KEYS, TRUTH_ONLY, ArmOverrides, load_arm
 from .config import from_mapping
-from .errors import FlexbenchError, RegistryError, ScenarioError, describe, reraise_interrupt
+from .errors import FlexbenchError, ScenarioError, describe, reraise_interrupt
 from .disturbance import DisturbanceSpec
 from .identify import IdentificationSpec
 from .measurement import MeasurementSpec
-from .paramsources import ParamSource, merge_params, parse_param_option, read_params_file
+from .paramsources import ParamSource, merge_params, parse_param_option, read_params_file, read_toml
 from .reference import Reference, ReferenceSpec, reference_from_mapping
 
 __all__ = ["Scenario", "ControllerSpec", "Suite", "load_suite", "builtin_suites", "episode_seeds", "scenario_from_dict",
@@ -657,14 +657,7 @@ def load_suite(name_or_path: str, *, seed: int | None = None, controllers: list[
 
     path = suite_path(name_or_path)
     where = str(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{where}: TOML syntax error: {' '.join(str(exc).split())}") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(f"{where}: not a UTF-8 text file") from None
-    except OSError as exc:
-        raise ScenarioError(f"{where}: cannot read ({exc.strerror})") from None
+    data = read_toml(path, where)
     _check_keys(data, SUITE_KEYS, where)
     name = check_name(data.get("name", path.stem), f"{where}: name")
     for key, default in (("seed", 0), ("seeds", 1)):
@@ -736,15 +729,6 @@ def load_suite(name_or_path: str, *, seed: int | None = None, controllers: list[
     for key, p in params.items():
         if not isinstance(p, dict):
             raise ScenarioError(f"{where}: params.{key}: expected a table")
-    if controllers is not None:     # a name given on the command line is the command line's error
-        from .controllers.base import resolve_controller
-
-        for c in names_c:
-            if c not in variants:
-                try:
-                    resolve_controller(c)
-                except RegistryError as exc:
-                    raise RegistryError(f"--controllers: {exc}") from None
     merged = merge_params([(c, variants.get(c, "")) for c in names_c],
                           _param_sources(data, where, base, params, params_files, param_overrides),
                           narrowed=controllers is not None, where=where)

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import math
-import tomllib
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -34,6 +33,7 @@ import numpy as np
 from . import interrupts
 from .controllers.base import make_controller
 from .errors import FlexbenchError, OutputError, ScenarioError
+from .paramsources import read_toml
 from .rundir import RunDir
 from .scenario import ControllerSpec, Scenario, Suite, episode_seeds, load_suite
 from .tune_objective import Objective, TrialOutcome
@@ -257,7 +257,7 @@ def plan_tuning(suite_name_or_path: str, *, trials: int, controllers: list[str] 
     suite = load_suite(suite_name_or_path, seed=seed, controllers=controllers, params_files=params_files,
                        param_overrides=param_overrides)
     where = f"{suite.source}: [tune]"
-    data = tomllib.loads(Path(suite.source).read_text(encoding="utf-8"))
+    data = read_toml(Path(suite.source), suite.source)        # the [tune] table, which Suite does not keep
     names = [c.name for c in suite.controllers]
     settings = TuneSettings.from_table(data.get("tune", {}), names, controllers is not None, where)
     scenarios = _training_scenarios(suite, settings, where)

@@ -23,7 +23,7 @@ from flexbench.harness import episode_streams
 from flexbench.measurement import MeasurementSpec
 from flexbench.plant import Plant
 
-from test_plant_physics import MGL2, TOL, ode_reference
+from test_plant_physics import TOL, ode_reference
 
 
 def plant_for(overrides=None, *, channels=("theta", "phi"), counts=0, delay=0, measurement_delay=0,
@@ -184,7 +184,6 @@ def test_pushes_follow_the_ode_with_the_link_torque():
     ref = ode_reference(0.01, (0.0, 0.0, 0.0, 0.0), [0.0] * N, period, 1e-3, link_torques=list(P[:, 0]))[:-1]
     assert np.abs(run.qpos[:, 0] - ref[:, 0]).max() < TOL
     assert np.abs(run.qpos[:, 0]).max() > 1e-2
-    assert MGL2 > 0
 
 
 def test_draws_are_seeded_and_shaped():
