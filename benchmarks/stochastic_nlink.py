@@ -8,8 +8,10 @@ coupled fit's modes, and the dominant closed-loop eigenvalues at rest (flexbench
 composite controller and of the suite's stochastic variants; then the static gain of the identified
 coupled filter against the rigid effect of a constant motor torque, and one 5 s episode (seed 0) with
 the identified B and with ``B = Lambda_b (J_l + J_m)^-1``; first, the blow the rule sizes on the
-single link. Used in docs/paper.md and docs/identification.md ("The scheme on n
-links").
+single link. Last, the shaping filter from the model (variant ``stochastic-model``: the fast
+subsystem (11) in coupled form): its modes beside the identified filter's and the linearised elastic
+arm's, and its RMS error (seed 0) for q from 0.1 to 1000. Used in docs/paper.md and
+docs/identification.md ("The scheme on n links").
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from flexbench.analysis import closed_loop_eigenvalues, dominant_modes
+from flexbench.nominal import NominalModel
 from flexbench.estimation.shaping import CoupledShapingFilter
 from flexbench.harness import run_episode, runtime_for
 from flexbench.identify import IdentificationSpec, _rigid_cutoff, size_impulses
@@ -82,6 +85,48 @@ def main() -> None:
                 print(f"  {name}, {label}: RMS error {ep.metrics['rms_error']:.4f} rad")
                 if name == "stochastic-coupled" and not extra:
                     time_series(ep)
+    model_filter(s, specs)
+
+
+def arm_modes(nom: NominalModel, th0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The elastic modes of the nominal elastic arm linearised at rest at ``th0`` (held by a constant
+    torque, gravity included): frequencies (rad/s) and link-angle shapes (largest entry +1)."""
+    A, arm = nom.linearization(th0), nom.arm
+    lam, V = np.linalg.eig(A)
+    keep = [k for k in np.argsort(np.abs(lam)) if lam[k].imag > 0][-nom.n:]     # the n fastest pairs
+    shapes = V[np.ix_(list(arm.theta_dof), keep)]
+    shapes = shapes / shapes[np.argmax(np.abs(shapes), axis=0), range(len(keep))]
+    return np.abs(lam[keep]), shapes.real
+
+
+def model_filter(s, specs) -> None:
+    """The model's fast subsystem (11) as the shaping filter: its modes against the identified ones and
+    the arm's, and the RMS error of ``stochastic-model`` (seed 0) as q varies."""
+    rt = runtime_for(s)
+    nom, th0 = rt.nominal, rt.ref[0, 0]
+    ident = rt.identification().shaping.coupled
+    A_b, A_a, B = nom.fast_subsystem(th0)
+    model = CoupledShapingFilter(A_b, A_a, B, np.eye(nom.n))
+    for label, (w, shapes) in (("identified (hammer test, held by a constant torque)", ident.modes()[::2]),
+                               ("linearised elastic arm (held by a constant torque)", arm_modes(nom, th0)),
+                               ("fast subsystem (11) of the model", model.modes()[::2])):
+        print(f"{label}: omega {np.round(w, 2).tolist()} rad/s, shapes {np.round(shapes, 3).T.tolist()}")
+    p = specs["stochastic-model"].param_dict
+    for q in (0.1, 1.0, 10.0, 100.0, 1000.0):
+        ep = run_episode(s, ControllerSpec("stochastic", {**p, "q": q}), 0)
+        print(f"  stochastic-model, q = {q:g}: {ep.status}, RMS error {ep.metrics['rms_error']:.4f} rad")
+    # Which part of the identified filter costs the tracking: the model's modes with the identified Q,
+    # and the identified modes with Q scaled down (the modal damping rule in both).
+    modal = specs["stochastic-coupled-modal"].param_dict
+    sf = rt.identification().shaping
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "identify.json"
+        path.write_text(json.dumps(dataclasses.replace(sf, coupled=CoupledShapingFilter(A_b, A_a, B, ident.Q))
+                                   .to_dict()))
+        ep = run_episode(s, ControllerSpec("stochastic", {**modal, "shaping": str(path)}), 0)
+        print(f"  the model's modes with the identified Q: RMS error {ep.metrics['rms_error']:.4f} rad")
+    ep = run_episode(s, ControllerSpec("stochastic", {**modal, "q_scale": 1e-3}), 0)
+    print(f"  the identified modes with Q x 1e-3: RMS error {ep.metrics['rms_error']:.4f} rad")
 
 
 def time_series(ep) -> None:

@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from flexbench.estimation.shaping import ShapingFilter
 from flexbench.harness import run_episode
 from flexbench.identify import IdentificationSpec
 from flexbench.scenario import ControllerSpec, load_suite
@@ -24,10 +25,11 @@ def spec(name):
 @pytest.fixture(scope="module")
 def rms():
     """RMS tracking error (rad) of the full 5 s episode, seed 0: composite; stochastic per joint with
-    the fixed blow (the paper's experiment, before); stochastic coupled with the sized blows (after)."""
+    the fixed blow (the paper's experiment, before); stochastic coupled with the sized blows (after);
+    stochastic with the model's fast subsystem (11) as its shaping filter (model)."""
     out = {}
     for key, scenario, name in (("composite", NOMINAL, "composite"), ("before", NOMINAL, "stochastic"),
-                                ("after", SIZED, "stochastic-coupled")):
+                                ("after", SIZED, "stochastic-coupled"), ("model", NOMINAL, "stochastic-model")):
         ep = run_episode(scenario, spec(name), 0)
         assert ep.status == "ok", ep.message
         out[key] = ep.metrics["rms_error"]
@@ -43,10 +45,41 @@ def test_coupled_filter_and_sized_blows_reduce_the_error(rms):
 
 @pytest.mark.xfail(strict=True, reason="measured: stochastic-coupled with sized blows reaches 0.154 rad RMS, "
                                        "6x the composite's 0.026 (docs/paper.md, 'The scheme on n links')")
-def test_stochastic_tracks_within_twice_the_composite(rms):
-    """The issue's target: RMS <= 2 x the composite's. Not met (strict xfail: it fails loudly once it
-    holds)."""
+def test_identified_filter_tracks_within_twice_the_composite(rms):
+    """With the hammer-identified filter the scheme stays above 2 x the composite's RMS (strict xfail:
+    it fails loudly once it holds)."""
     assert rms["after"] <= 2 * rms["composite"]
+
+
+def test_model_filter_tracks_within_twice_the_composite(rms):
+    """The issue's target, RMS <= 2 x the composite's, with the model's fast subsystem (11) as the
+    shaping filter (measured 0.031 against 0.026 rad)."""
+    assert rms["model"] <= 2 * rms["composite"]
+
+
+@pytest.mark.parametrize("q", [0.1, 10.0])
+def test_model_filter_target_is_not_a_tuned_q(rms, q):
+    """The same target a decade either side of the variant's q = 1 (measured 0.034 and 0.040 rad)."""
+    base = spec("stochastic-model").param_dict
+    ep = run_episode(NOMINAL, ControllerSpec("stochastic", {**base, "q": q}), 0)
+    assert ep.status == "ok", ep.message
+    assert ep.metrics["rms_error"] <= 2 * rms["composite"]
+
+
+def test_fast_subsystem_filter_with_a_non_positive_diagonal():
+    """Strong coupling can make a diagonal entry of A_b negative (the two-link arm with a 0.3 kg tip
+    payload in the model): the coupled form is the fast subsystem itself, and each joint's per-joint
+    summary is the frequency of the coupled mode that moves it the most."""
+    A_b = np.array([[-5.0, -200.0], [900.0, 1900.0]])
+    A_a = np.eye(2)
+    B = np.array([[50.0, -500.0], [-150.0, 4000.0]])
+    sf = ShapingFilter.from_fast_subsystem(A_b, A_a, B, 1.0)
+    np.testing.assert_array_equal(sf.coupled.Lambda_b, A_b)
+    w = np.sqrt(np.sort(np.linalg.eigvals(A_b).real))
+    omega, _, shapes = sf.coupled.modes()
+    np.testing.assert_allclose(omega, w, rtol=1e-6)          # A_a = I: omega_k = sqrt(eig(A_b))
+    dominant = omega[np.argmax(np.abs(shapes), axis=1)]
+    assert sf.omega_n == tuple(dominant)
 
 
 def test_single_link_episode_is_the_same_in_both_forms():

@@ -211,7 +211,10 @@ class ShapingFilter:
 
         The per-joint form takes the diagonals (``omega_i^2 = A_b[i, i]``, ``2 zeta_i omega_i =
         A_a[i, i]``, ``b_i = B[i, i]``, noise ``q_i = q``); for several joints the coupled form is the
-        fast subsystem itself with ``Q = diag(q)``.
+        fast subsystem itself with ``Q = diag(q)``. Where strong coupling makes a diagonal entry of
+        A_b non-positive (a heavy link next to a light one), no per-joint oscillator has that
+        diagonal: joint i then takes the frequency and damping of the coupled mode that moves xi_i the
+        most (the per-joint form is a summary there; the coupled form is the model).
 
         Parameters
         ----------
@@ -219,10 +222,15 @@ class ShapingFilter:
         q : float or ndarray, shape (n,)
             Noise intensity (rad^2/s^7).
         """
-        wn = np.sqrt(np.diag(A_b))
-        n = len(wn)
+        n = A_b.shape[0]
         q = np.broadcast_to(np.asarray(q, dtype=float), n)
         coupled = CoupledShapingFilter(A_b, A_a, B, np.diag(q)) if n > 1 else None
+        d = np.diag(A_b)
+        if coupled is not None and not np.all(d > 0):
+            omega, zeta, shapes = coupled.modes()
+            k = np.argmax(np.abs(shapes), axis=1)             # joint i's dominant mode
+            return cls(tuple(omega[k]), tuple(zeta[k]), tuple(q), tuple(np.diag(B)), coupled)
+        wn = np.sqrt(d)
         return cls(tuple(wn), tuple(np.diag(A_a) / (2 * wn)), tuple(q), tuple(np.diag(B)), coupled)
 
 
