@@ -14,11 +14,15 @@ The defaults are Stable-Baselines3's own PPO defaults (MlpPolicy, two layers of 
 batch 64, 10 epochs, gamma 0.99, GAE 0.95, learning rate 3e-4, log std 0); the flags change them.
 No observation normalisation: the saved ``.zip`` is the whole policy, which the ``policy``
 controller loads as it is (a VecNormalize's statistics would not travel with it); the
-observation's entries are O(0.1-1) here. Each finished training episode prints its return (the
-stochastic policy's); at the end one episode of the deterministic policy (the one the ``policy``
-controller runs) is rolled out on ``--eval-seed`` beside the zero policy. Torch runs on
-``--threads`` threads (default 1: small networks gain nothing from more). Not run in CI: the tests
-use the environment and the controller with small numpy policies (tests/rl_policies.py).
+observation's entries are O(0.1-1) here. ``--norm-reward`` divides the rewards PPO learns from by
+a running estimate of the discounted return's standard deviation (``VecNormalize(norm_obs=False,
+norm_reward=True)``): the observations stay raw, so the saved model is used as it is as well; the
+printed returns are the environment's own. ``--max-seconds`` stops the training at a wall time.
+Each finished training episode prints its return (the stochastic policy's); at the end one episode
+of the deterministic policy (the one the ``policy`` controller runs) is rolled out on ``--eval-seed``
+beside the zero policy. Torch runs on ``--threads`` threads (default 1: small networks gain nothing
+from more). Not run in CI: the tests use the environment and the controller with small numpy
+policies (tests/rl_policies.py).
 """
 
 from __future__ import annotations
@@ -58,6 +62,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="explore with gSDE (state-dependent noise), drawing its noise matrix every this many "
                         "steps (-1: once per rollout); default: independent Gaussian noise at every step")
     p.add_argument("--net-arch", default="64,64", help="hidden layer sizes of the policy and value networks")
+    p.add_argument("--norm-reward", action="store_true",
+                   help="train on rewards scaled by a running std of the discounted return (VecNormalize, "
+                        "observations untouched)")
+    p.add_argument("--max-seconds", type=float, default=None,
+                   help="stop training after this many seconds of wall time (at a step; default: no limit)")
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--eval-seed", type=int, default=0, help="episode seed of the final deterministic rollout")
     p.add_argument("--verbose", type=int, default=0, help="Stable-Baselines3's verbosity (1: its tables)")
@@ -70,6 +79,8 @@ def main(argv: list[str] | None = None) -> int:
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     importlib.import_module("flexbench.envs.arm_env")  # registers the ids
 
@@ -91,9 +102,14 @@ def main(argv: list[str] | None = None) -> int:
                     self.returns.append(float(ep["r"]))
                     print(f"episode {len(self.returns)}: return {ep['r']:.1f}, {ep['l']} steps, "
                           f"{self.num_timesteps} steps in {time.perf_counter() - t0:.0f} s", flush=True)
+            if args.max_seconds is not None and time.perf_counter() - t0 > args.max_seconds:
+                print(f"stopping: {args.max_seconds:g} s of wall time reached", flush=True)
+                return False
             return True
 
-    env = gym.make(args.env)
+    env = DummyVecEnv([lambda: Monitor(gym.make(args.env))])
+    if args.norm_reward:
+        env = VecNormalize(env, norm_obs=False, norm_reward=True, gamma=args.gamma)
     model = PPO("MlpPolicy", env, n_steps=args.n_steps, batch_size=args.batch_size, n_epochs=args.n_epochs,
                 gamma=args.gamma, gae_lambda=args.gae_lambda, learning_rate=args.learning_rate,
                 ent_coef=args.ent_coef, use_sde=args.sde_sample_freq is not None,
