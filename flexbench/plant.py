@@ -309,15 +309,12 @@ class Plant:
         C, quant = self._C, self._quant
         shape, n_sub = (n,), self.n_sub
         step, clock = mujoco.mj_step, time.perf_counter_ns
-        # Python lists of row views and floats: indexing them is several times cheaper than numpy's.
-        X_rows, Xs_rows, U_rows, Uf_rows = list(X), list(Xf), list(U), list(Uf)
-        noise_rows, ref_rows = list(noise), list(ref)
-        tel_rows = None if TEL is None else list(TEL)
-        act_rows = None if ACT is None else list(ACT)
-        W_rows = None if torque_noise is None else list(torque_noise)
-        P_rows = None if pushes is None else list(pushes)
+        # Iterators over row views and floats, advanced together one block at a time: zip hands each
+        # step its rows without an index lookup per array (several times cheaper than numpy indexing).
+        # zip takes from range first, so the other iterators stop exactly at the end of the block.
+        rows_X, rows_Xs, rows_U, rows_Uf = iter(X), iter(Xf), iter(U), iter(Uf)   # Xs: late by dm; Uf: by da
+        rows_noise, rows_ref, rows_t = iter(noise), iter(ref), iter(times.tolist())
         link_frc, th = d.qfrc_applied, self.arm.theta_dof
-        t_list = times.tolist()
         T_list = [0] * N        # controller wall time per step (ns), into T at the end
         ctrl[:] = self._hold
         status, message, k_end = "ok", "", N
@@ -327,30 +324,32 @@ class Plant:
             try:
                 while k0 < N:
                     k1 = min(k0 + _BLOCK, N)
-                    for k in range(k0, k1):
-                        xk = X_rows[k]
+                    for k, xk, xs, uk, uc, nk, rk, tk in zip(range(k0, k1), rows_X, rows_Xs, rows_U, rows_Uf,
+                                                              rows_noise, rows_ref, rows_t):
                         xk[:nq] = qpos
                         xk[nq:] = qvel
-                        xs = Xs_rows[k]                      # the state the sensors read (late by dm)
-                        y = (xs[iy] if iy is not None else C @ xs) + noise_rows[k]
+                        y = (xs[iy] if iy is not None else C @ xs) + nk   # the state the sensors read
                         if quant is not None:
                             y = quantize(y, quant)
-                        if act_rows is not None:
-                            act_rows[k][:] = act
+                        if ACT is not None:
+                            ACT[k] = act
                         t0 = clock()
                         if t0 > deadline:
                             raise EpisodeTimeout
-                        u = policy(t_list[k], y, ref_rows[k])
+                        u = policy(tk, y, rk)
                         T_list[k] = clock() - t0
                         if u.shape != shape:      # not an ndarray: AttributeError, reported below
                             raise _BadOutput(f"controller returned a torque of shape {u.shape}, expected {shape}")
-                        U_rows[k][:] = u
-                        if tel_rows is not None:
-                            tel_rows[k][:] = telemetry
+                        uk[:] = u
+                        if TEL is not None:
+                            TEL[k] = telemetry
                         # this period runs on the command of da periods ago (u itself when da = 0)
-                        ctrl[:] = Uf_rows[k] if W_rows is None else Uf_rows[k] + W_rows[k]
-                        if P_rows is not None:
-                            link_frc[th] = P_rows[k]
+                        if torque_noise is None:
+                            ctrl[:] = uc
+                        else:
+                            ctrl[:] = uc + torque_noise[k]
+                        if pushes is not None:
+                            link_frc[th] = pushes[k]
                         step(m, d, n_sub)
                     X[k1, :nq] = qpos
                     X[k1, nq:] = qvel

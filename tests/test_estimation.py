@@ -112,6 +112,21 @@ def test_discretize_zero_matrix():
     np.testing.assert_allclose(Q, 0.5 * np.eye(2), rtol=1e-15)
 
 
+def test_discretize_a_stack_row_by_row():
+    """A stack (B, n, n) whose rows need different numbers of halvings and terms: each row is exactly
+    (bit for bit) its own discretisation, so an episode's filter does not depend on its batch."""
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(6, 4, 4)) * np.array([1e-3, 1.0, 1.0, 30.0, 900.0, 0.0])[:, None, None]
+    S = np.einsum("bij,bkj->bik", A, A) + np.eye(4)
+    for dt in (1e-3, 0.1):
+        F, Gamma, Q = discretize(A, S, dt)
+        for b in range(len(A)):
+            for got, want in zip((F[b], Gamma[b], Q[b]), discretize(A[b], S[b], dt)):
+                np.testing.assert_array_equal(got, want)
+        F_r, G_r, _ = van_loan(A[4], S[4], dt)
+        assert _rel(F[4], F_r) < 1e-11 and _rel(Gamma[4], G_r) < 1e-11
+
+
 # -- a tiny linear process ------------------------------------------------------------------------------
 
 

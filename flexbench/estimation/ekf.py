@@ -88,37 +88,68 @@ def discretize(A: np.ndarray, S: np.ndarray, dt: float, tol: float = 1e-13
     covariance, and the truncation error is ``O(||A dt||^4)`` relative. tests/test_estimation.py
     checks all three against scipy's ``expm`` and the Van Loan method.
 
+    ``A`` and ``S`` may carry one leading batch axis, shape (B, n, n): the matrices that need the same
+    number of halvings and terms are discretised together, so row b is exactly what
+    ``discretize(A[b], S[b], dt)`` gives (an episode's filter does not depend on its batch).
+
     Returns
     -------
-    F : ndarray, shape (n, n)
+    F : ndarray, shape ([B,] n, n)
         ``exp(A dt)``.
-    Gamma : ndarray, shape (n, n)
+    Gamma : ndarray, shape ([B,] n, n)
         ``int_0^dt exp(A s) ds``.
-    Q_d : ndarray, shape (n, n)
+    Q_d : ndarray, shape ([B,] n, n)
         ``int_0^dt exp(A s) S exp(A^T s) ds``.
     """
-    n = A.shape[0]
-    M = np.zeros((2 * n, 2 * n))
-    M[:n, :n] = A * dt
-    M[:n, n:] = np.eye(n) * dt
-    norm = float(np.abs(M).sum(axis=0).max())
-    if norm > 0.5:
-        # F(2h) = F(h)^2, Gamma(2h) = Gamma(h) + F(h) Gamma(h), Q(2h) = Q(h) + F(h) Q(h) F(h)^T.
-        F, Gamma, Q_d = discretize(A, S, dt / 2, tol)
-        return F @ F, Gamma + F @ Gamma, Q_d + F @ Q_d @ F.T
+    if A.ndim == 2:
+        F, Gamma, Q_d = discretize(A[None], S[None], dt, tol)
+        return F[0], Gamma[0], Q_d[0]
+    # ||[[A, I], [0, 0]] dt||_1 of each row: how often to halve it and how many terms it needs.
+    norms = dt * np.maximum(np.abs(A).sum(axis=-2).max(axis=-1), 1.0)
+    plans = [_plan(float(x), tol) for x in norms]
+    F, Gamma, Q_d = np.empty_like(A), np.empty_like(A), np.empty_like(A)
+    for plan in set(plans):
+        rows = [b for b, p in enumerate(plans) if p == plan]
+        sel = rows if len(rows) < len(plans) else slice(None)
+        F[sel], Gamma[sel], Q_d[sel] = _discretize(A[sel], S[sel], dt, *plan)
+    return F, Gamma, Q_d
+
+
+def _plan(norm: float, tol: float) -> tuple[int, int]:
+    """(halvings, series terms) for an augmented matrix of 1-norm ``norm``: halve until the norm is at
+    most 0.5, then take terms until the bound on the first omitted one, norm^(k+1)/(k+1)!, is <= tol."""
+    halvings = 0
+    while norm > 0.5:
+        norm /= 2
+        halvings += 1
     terms, bound = 1, norm
-    while bound > tol and terms < 30:   # bound on the first omitted term, norm^(k+1) / (k+1)!
+    while bound > tol and terms < 30:
         terms += 1
         bound *= norm / terms
+    return halvings, terms
+
+
+def _discretize(A: np.ndarray, S: np.ndarray, dt: float, halvings: int, terms: int
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`discretize` of a stack (B, n, n) with a given plan."""
+    if halvings:
+        # F(2h) = F(h)^2, Gamma(2h) = Gamma(h) + F(h) Gamma(h), Q(2h) = Q(h) + F(h) Q(h) F(h)^T.
+        F, Gamma, Q_d = _discretize(A, S, dt / 2, halvings - 1, terms)
+        return F @ F, Gamma + F @ Gamma, Q_d + F @ Q_d @ np.swapaxes(F, -1, -2)
+    n = A.shape[-1]
+    M = np.zeros(A.shape[:-2] + (2 * n, 2 * n))
+    M[..., :n, :n] = A * dt
+    M[..., :n, n:] = np.eye(n) * dt
     eye = np.eye(2 * n)
     E = eye + M / terms
     for k in range(terms - 1, 0, -1):
         E = eye + (M @ E) / k
-    L1 = A @ S + S @ A.T
-    L2 = A @ L1 + L1 @ A.T
-    L3 = A @ L2 + L2 @ A.T
+    AT = np.swapaxes(A, -1, -2)
+    L1 = A @ S + S @ AT
+    L2 = A @ L1 + L1 @ AT
+    L3 = A @ L2 + L2 @ AT
     Q_d = S * dt + L1 * (dt**2 / 2) + L2 * (dt**3 / 6) + L3 * (dt**4 / 24)
-    return E[:n, :n].copy(), E[:n, n:].copy(), 0.5 * (Q_d + Q_d.T)
+    return E[..., :n, :n].copy(), E[..., :n, n:].copy(), 0.5 * (Q_d + np.swapaxes(Q_d, -1, -2))
 
 
 class ContinuousDiscreteEKF(ExtendedKalmanFilter):
@@ -228,7 +259,7 @@ class BatchEKF:
     Row ``b`` of every array is the filter of episode ``b``; the rows never mix, so an episode's
     estimates do not depend on the other episodes of its batch. Mean propagation by local
     linearisation ``x+ = x + Gamma f(x, u)``, covariance ``P+ = F P F^T + Q_d``, linearisation refreshed
-    every ``jacobian_period`` samples (:func:`discretize`, per episode); the measurement update is the
+    every ``jacobian_period`` samples (:func:`discretize`, all episodes in one call); the measurement update is the
     Kalman update ``K = P H^T S^-1``, ``x += K (z - H x)``, ``P -= K S K^T`` (equal to the Joseph form
     for the optimal gain), specialised to an ``H`` that selects states.
 
@@ -275,8 +306,7 @@ class BatchEKF:
     def relinearize(self, u: Any) -> None:
         """Recompute F, Gamma and Q_d of every episode from the process Jacobian at its estimate."""
         A = self.process.jacobian(self.x, u)
-        for b in range(self.size):
-            self.F[b], self.Gamma[b], self.Q[b] = discretize(A[b], self._S[b], self.dt)
+        self.F, self.Gamma, self.Q = discretize(A, self._S, self.dt)
         self.P = 0.5 * (self.P + self.P.transpose(0, 2, 1))
 
     def propagate(self, u: Any) -> None:
