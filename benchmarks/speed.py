@@ -85,13 +85,18 @@ def _nominal(duration: float):
 
 def _throughput_worker(job) -> tuple[float, int]:
     """One worker's share: ``episodes`` episodes of ``spec`` in batches of ``B`` (B = 1: per episode);
-    returns (seconds, episode-steps). The scenario's runtime and identification are built first."""
+    returns (seconds, episode-steps). The scenario's runtime and identification are built first, and
+    one batch of B is run before the clock starts: it compiles the nominal models' batched
+    inverse-dynamics model for B episodes, once per process and batch shape (a Monte Carlo of many
+    batches pays it once)."""
     from flexbench.executors import limit_blas_threads
 
     limit_blas_threads(1)                                   # as the runner's workers
     spec, B, episodes, duration, offset = job
     scen, _ = _nominal(duration)
     run_episode(scen, spec, 10_000 + offset)                # warm: runtime, identification
+    if B > 1:
+        run_batch([scen] * B, spec, list(range(20_000 + offset, 20_000 + offset + B)))   # warm: batch model
     t0 = time.perf_counter()
     for start in range(0, episodes, B):
         seeds = list(range(offset + start, offset + min(start + B, episodes)))

@@ -302,6 +302,7 @@ class BatchEKF:
         self.y = np.zeros((self.size, self.dim_z))
         self.S = np.zeros((self.size, self.dim_z, self.dim_z))
         self.K = np.zeros((self.size, self.dim_x, self.dim_z))
+        self._S_inv = np.zeros((self.size, self.dim_z, self.dim_z))
 
     def relinearize(self, u: Any) -> None:
         """Recompute F, Gamma and Q_d of every episode from the process Jacobian at its estimate."""
@@ -330,7 +331,19 @@ class BatchEKF:
             PHT = P[:, :, sel]
             S = PHT[:, sel] + self.R
             hx = self.x[:, sel]
-        K = PHT / S if self.dim_z == 1 else np.linalg.solve(S, PHT.transpose(0, 2, 1)).transpose(0, 2, 1)
+        if self.dim_z == 1:
+            K = PHT / S
+        elif self.dim_z == 2:
+            # S^-1 in closed form (numpy's solve costs more than the update itself on 2 x 2 matrices)
+            Si = self._S_inv
+            det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
+            Si[:, 0, 0] = S[:, 1, 1] / det
+            Si[:, 1, 1] = S[:, 0, 0] / det
+            Si[:, 0, 1] = -S[:, 0, 1] / det
+            Si[:, 1, 0] = -S[:, 1, 0] / det
+            K = np.matmul(PHT, Si)
+        else:
+            K = np.linalg.solve(S, PHT.transpose(0, 2, 1)).transpose(0, 2, 1)
         y = z - hx
         self.x = self.x + np.matmul(K, y[..., None])[..., 0]
         self.P = P - np.matmul(K, PHT.transpose(0, 2, 1))
