@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from mujoco import rollout
 
 from . import interrupts
 from .arm import ArmModel, fast_index
@@ -191,18 +192,25 @@ class Plant:
             The measurement at the start of each period (delayed and quantized as in closed loop).
         """
         m, d, arm = self.model, self.data, self.arm
-        N = len(motor_torque)
-        X = np.empty((N, m.nq + m.nv))
-        nq, ctrl, applied = m.nq, d.ctrl, d.qfrc_applied
-        th = arm.theta_dof
+        N, nq, nv, k = len(motor_torque), m.nq, m.nv, self.n_sub
+        # Open loop: one mujoco.rollout call steps all N periods in MuJoCo's C loop (the same steps as
+        # a loop of mj_step; the constraint solver's warm start goes in and carries over).
+        spec = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED
+        u = np.zeros((N, mujoco.mj_stateSize(m, spec)))
+        u[:, :m.nu] = motor_torque                              # the control vector: ctrl, then qfrc_applied
+        u[:, m.nu + arm.theta_dof] = link_torque
+        full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        x0 = np.empty(mujoco.mj_stateSize(m, full))
+        mujoco.mj_getState(m, d, x0, full)
         with _MujocoWarnings():
-            for k in range(N):
-                X[k, :nq] = d.qpos
-                X[k, nq:] = d.qvel
-                ctrl[:] = motor_torque[k]
-                applied[th] = link_torque[k]
-                mujoco.mj_step(m, d, self.n_sub)
-        applied[:] = 0.0
+            states, _ = rollout.rollout(m, d, x0[None], np.repeat(u, k, axis=0)[None], control_spec=spec,
+                                        initial_warmstart=d.qacc_warmstart[None].copy())
+        after = states[0, k - 1::k]                             # the state after each period
+        mujoco.mj_setState(m, d, after[-1], full)
+        d.qfrc_applied[:] = 0.0
+        X = np.empty((N, nq + nv))
+        X[0] = np.r_[x0[1:1 + nq], x0[1 + nq:1 + nq + nv]]      # FULLPHYSICS: time, qpos, qvel, ...
+        X[1:] = after[:-1, 1:1 + nq + nv]
         dm = self.measurement_delay
         if dm:
             X = np.concatenate([np.repeat(X[:1], dm, axis=0), X[:N - dm]])[:N]

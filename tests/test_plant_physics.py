@@ -189,6 +189,41 @@ def test_experiment_matches_ode_with_hammer_blow():
 # --------------------------------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("model, overrides, n_sub", [
+    ("single_link", ArmOverrides(), 1),
+    ("single_link", ArmOverrides(link_friction=0.3, rotor_friction=0.2, actuator_lag=0.005), 1),
+    ("single_link", ArmOverrides(), 2),
+    ("two_link", ArmOverrides(rotor_friction=0.1), 1),
+])
+def test_experiment_is_a_loop_of_mj_step(model, overrides, n_sub):
+    """The open-loop experiment (one mujoco.rollout call) records bit for bit the states of a Python
+    loop of mj_step with the same held torques and link blows, friction and motor lag included, and
+    leaves the data in the same final state."""
+    arm = load_arm(model, overrides)
+    plant = Plant(arm, MeasurementSpec(("theta", "phi"), 0.0), n_sub * arm.model.opt.timestep)
+    n, N = arm.n, 1500
+    plant.reset(np.full(n, 0.3))
+    hold = plant.hold_torque
+    motor = np.tile(hold, (N, 1))
+    motor[100:103, 0] += 5.0
+    link = np.zeros((N, n))
+    link[200, -1] = 30.0
+    m, d = plant.model, plant.data
+    X = np.empty((N, m.nq + m.nv))
+    for k in range(N):
+        X[k, :m.nq], X[k, m.nq:] = d.qpos, d.qvel
+        d.ctrl[:] = motor[k]
+        d.qfrc_applied[arm.theta_dof] = link[k]
+        mujoco.mj_step(m, d, plant.n_sub)
+    final = (d.qpos.copy(), d.qvel.copy(), d.act.copy())
+    noise = np.zeros((N, 2 * n))
+    plant.reset(np.full(n, 0.3))
+    np.testing.assert_array_equal(plant.experiment(motor, link, noise), plant.sense(X, noise))
+    for got, want in zip((d.qpos, d.qvel, d.act), final):
+        np.testing.assert_array_equal(got, want)
+    assert not d.qfrc_applied.any()
+
+
 @pytest.mark.parametrize("model,eps", [("single_link", None), ("single_link", 0.02),
                                        ("two_link", None), ("two_link", (0.01, 0.025)),
                                        ("chain:3", None)])
