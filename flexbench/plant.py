@@ -22,6 +22,7 @@ with ``timeout`` past the wall-clock deadline.
 
 from __future__ import annotations
 
+import hashlib
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -195,18 +196,14 @@ class Plant:
         N, nq, nv, k = len(motor_torque), m.nq, m.nv, self.n_sub
         # Open loop: one mujoco.rollout call steps all N periods in MuJoCo's C loop (the same steps as
         # a loop of mj_step; the constraint solver's warm start goes in and carries over).
-        spec = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED
-        u = np.zeros((N, mujoco.mj_stateSize(m, spec)))
+        u = np.zeros((N, mujoco.mj_stateSize(m, _CONTROL)))
         u[:, :m.nu] = motor_torque                              # the control vector: ctrl, then qfrc_applied
         u[:, m.nu + arm.theta_dof] = link_torque
         full = mujoco.mjtState.mjSTATE_FULLPHYSICS
         x0 = np.empty(mujoco.mj_stateSize(m, full))
         mujoco.mj_getState(m, d, x0, full)
-        with _MujocoWarnings():
-            states, _ = rollout.rollout(m, d, x0[None], np.repeat(u, k, axis=0)[None], control_spec=spec,
-                                        initial_warmstart=d.qacc_warmstart[None].copy())
-        after = states[0, k - 1::k]                             # the state after each period
-        mujoco.mj_setState(m, d, after[-1], full)
+        warm = d.qacc_warmstart.copy()
+        after = _open_loop(m, d, x0, warm, u, k)                # the state after each period
         d.qfrc_applied[:] = 0.0
         X = np.empty((N, nq + nv))
         X[0] = np.r_[x0[1:1 + nq], x0[1 + nq:1 + nq + nv]]      # FULLPHYSICS: time, qpos, qvel, ...
@@ -522,6 +519,41 @@ def _raised_here(exc: BaseException) -> bool:
     while tb is not None and tb.tb_next is not None:
         tb = tb.tb_next
     return tb is not None and tb.tb_frame.f_code is Plant.run.__code__
+
+
+#: The open-loop experiments' control vector: the motor commands, then the forces on the joints.
+_CONTROL = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED
+
+#: Recent open-loop runs by content: (model, start state, warm start, inputs) -> states. Scenarios that
+#: share the true arm (an eps-ratio or noise sweep) repeat the identification's physics exactly; the
+#: noise is added after. Per process, the last few only.
+_OPEN_LOOP: dict[bytes, np.ndarray] = {}
+
+
+def _open_loop(m: mujoco.MjModel, d: mujoco.MjData, x0: np.ndarray, warm: np.ndarray, u: np.ndarray,
+               k: int) -> np.ndarray:
+    """The FULLPHYSICS state after each of the len(u) periods of k physics steps (one rollout call),
+    with ``d`` left at the end as the rollout leaves it (state and warm start), cached or not."""
+    buf = np.zeros(mujoco.mj_sizeModel(m), dtype=np.uint8)
+    mujoco.mj_saveModel(m, None, buf)
+    h = hashlib.sha256(buf.tobytes())
+    for a in (x0, warm, u, np.array([k])):
+        h.update(np.ascontiguousarray(a).tobytes())
+    key = h.digest()
+    hit = _OPEN_LOOP.get(key)
+    if hit is None:
+        with _MujocoWarnings():
+            out, _ = rollout.rollout(m, d, x0[None], np.repeat(u, k, axis=0)[None], control_spec=_CONTROL,
+                                     initial_warmstart=warm[None])
+        states = out[0, k - 1::k]
+        states.flags.writeable = False
+        if len(_OPEN_LOOP) >= 8:
+            _OPEN_LOOP.pop(next(iter(_OPEN_LOOP)))
+        _OPEN_LOOP[key] = hit = (states, d.qacc_warmstart.copy())
+    states, warm_end = hit
+    mujoco.mj_setState(m, d, states[-1], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    d.qacc_warmstart[:] = warm_end
+    return states
 
 
 class _MujocoWarnings:

@@ -217,11 +217,29 @@ def test_experiment_is_a_loop_of_mj_step(model, overrides, n_sub):
         mujoco.mj_step(m, d, plant.n_sub)
     final = (d.qpos.copy(), d.qvel.copy(), d.act.copy())
     noise = np.zeros((N, 2 * n))
-    plant.reset(np.full(n, 0.3))
-    np.testing.assert_array_equal(plant.experiment(motor, link, noise), plant.sense(X, noise))
-    for got, want in zip((d.qpos, d.qvel, d.act), final):
-        np.testing.assert_array_equal(got, want)
-    assert not d.qfrc_applied.any()
+    warm_ends = []
+    for _run in ("computed", "from the cache of open-loop runs"):      # the same records both times
+        plant.reset(np.full(n, 0.3))
+        np.testing.assert_array_equal(plant.experiment(motor, link, noise), plant.sense(X, noise))
+        for got, want in zip((d.qpos, d.qvel, d.act), final):
+            np.testing.assert_array_equal(got, want)
+        assert not d.qfrc_applied.any()
+        warm_ends.append(d.qacc_warmstart.copy())
+    np.testing.assert_array_equal(warm_ends[0], warm_ends[1])
+
+
+def test_experiment_cache_tells_arms_apart():
+    """Two true arms that differ only in stiffness, the same blow: different records (the cache of
+    open-loop runs is keyed by the compiled model's content, not by the inputs alone)."""
+    records = []
+    for eps in (0.01, 0.0101):
+        arm = load_arm("single_link", ArmOverrides(eps=eps))
+        plant = Plant(arm, MeasurementSpec(("theta",), 0.0), arm.model.opt.timestep)
+        plant.reset(np.zeros(1))
+        link = np.zeros((400, 1))
+        link[10, 0] = 20.0
+        records.append(plant.experiment(np.tile(plant.hold_torque, (400, 1)), link, np.zeros((400, 1))))
+    assert np.abs(records[0] - records[1]).max() > 1e-6
 
 
 @pytest.mark.parametrize("model,eps", [("single_link", None), ("single_link", 0.02),
