@@ -88,15 +88,11 @@ def main() -> None:
     model_filter(s, specs)
 
 
-def arm_modes(nom: NominalModel, th0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The elastic modes of the nominal elastic arm linearised at rest at ``th0`` (held by a constant
-    torque, gravity included): frequencies (rad/s) and link-angle shapes (largest entry +1)."""
-    A, arm = nom.linearization(th0), nom.arm
-    lam, V = np.linalg.eig(A)
-    keep = [k for k in np.argsort(np.abs(lam)) if lam[k].imag > 0][-nom.n:]     # the n fastest pairs
-    shapes = V[np.ix_(list(arm.theta_dof), keep)]
-    shapes = shapes / shapes[np.argmax(np.abs(shapes), axis=0), range(len(keep))]
-    return np.abs(lam[keep]), shapes.real
+def held_modes(nom: NominalModel, th0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The n elastic modes of the nominal elastic arm held at rest at ``th0`` (gravity included),
+    slowest first: frequencies (rad/s) and link-angle shapes, columns (n, n)."""
+    modes = nom.elastic_modes(th0)[:nom.n][::-1]
+    return np.array([m[0] for m in modes]), np.stack([m[3] for m in modes], axis=1)
 
 
 def model_filter(s, specs) -> None:
@@ -108,7 +104,7 @@ def model_filter(s, specs) -> None:
     A_b, A_a, B = nom.fast_subsystem(th0)
     model = CoupledShapingFilter(A_b, A_a, B, np.eye(nom.n))
     for label, (w, shapes) in (("identified (hammer test, held by a constant torque)", ident.modes()[::2]),
-                               ("linearised elastic arm (held by a constant torque)", arm_modes(nom, th0)),
+                               ("linearised elastic arm (held by a constant torque)", held_modes(nom, th0)),
                                ("fast subsystem (11) of the model", model.modes()[::2])):
         print(f"{label}: omega {np.round(w, 2).tolist()} rad/s, shapes {np.round(shapes, 3).T.tolist()}")
     p = specs["stochastic-model"].param_dict

@@ -301,9 +301,11 @@ class NominalModel:
 
         Returns
         -------
-        list of (omega, zeta, deflection)
-            Natural frequency (rad/s), damping ratio and the magnitude of each spring's deflection
-            ``|phi_i - theta_i|`` in the mode shape (normalised to max 1, shape (n,)), fastest first.
+        list of (omega, zeta, deflection, shape)
+            Natural frequency (rad/s), damping ratio, the magnitude of each spring's deflection
+            ``|phi_i - theta_i|`` in the mode shape (normalised to max 1, shape (n,)) and the link
+            angles' part of the mode shape (real part after scaling its largest entry to +1, shape
+            (n,)), fastest first.
         """
         arm = self.arm
         lam, V = np.linalg.eig(self.linearization(theta, h))
@@ -312,7 +314,9 @@ class NominalModel:
             if lam_k.imag <= 0:
                 continue
             defl = np.abs(v[arm.phi_dof] - v[arm.theta_dof])
-            out.append((float(abs(lam_k)), float(-lam_k.real / abs(lam_k)), defl / max(defl.max(), 1e-300)))
+            links = v[arm.theta_dof]
+            shape = (links / links[np.argmax(np.abs(links))]).real
+            out.append((float(abs(lam_k)), float(-lam_k.real / abs(lam_k)), defl / max(defl.max(), 1e-300), shape))
         return sorted(out, key=lambda t: -t[0])
 
 

@@ -176,15 +176,11 @@ def two_link():
 
 
 def plant_modes(nom, theta0):
-    """(omega, theta-part of the shapes) of the elastic modes of the linearised elastic model, slowest
-    first, shapes real with the largest entry +1."""
-    arm = nom.arm
-    lam, V = np.linalg.eig(nom.linearization(theta0))
-    keep = [k for k in range(len(lam)) if lam[k].imag > 0 and abs(lam[k]) > 2 * np.pi]
-    keep.sort(key=lambda k: abs(lam[k]))
-    shapes = V[np.ix_(arm.theta_dof, keep)]
-    shapes = shapes / shapes[np.argmax(np.abs(shapes), axis=0), range(len(keep))]
-    return np.abs(lam[keep]), shapes
+    """(omega, zeta, theta-part of the shapes as columns) of the elastic modes of the linearised elastic
+    model (NominalModel.elastic_modes), slowest first, shapes real with the largest entry +1."""
+    modes = sorted((m for m in nom.elastic_modes(theta0) if m[0] > 2 * np.pi), key=lambda m: m[0])
+    return (np.array([m[0] for m in modes]), np.array([m[1] for m in modes]),
+            np.stack([m[3] for m in modes], axis=1))
 
 
 def test_two_link_coupled_identification_matches_the_plant_modes(two_link):
@@ -192,14 +188,12 @@ def test_two_link_coupled_identification_matches_the_plant_modes(two_link):
     components of the mode shapes within 0.02 of the linearised elastic model's (measured 0.06 %,
     0.002 in the shapes)."""
     arm, nom, res = two_link
-    omega, shapes = plant_modes(nom, np.zeros(2))
+    omega, zeta, shapes = plant_modes(nom, np.zeros(2))
     omega_id, zeta_id, shapes_id = res.shaping.coupled.modes()
-    print(f"omega {omega_id} vs {omega}; shapes {shapes_id.tolist()} vs {shapes.real.tolist()}")
+    print(f"omega {omega_id} vs {omega}; shapes {shapes_id.tolist()} vs {shapes.tolist()}")
     np.testing.assert_allclose(omega_id, omega, rtol=5e-3)
-    np.testing.assert_allclose(shapes_id, shapes.real, atol=0.02)
-    lam = np.linalg.eigvals(nom.linearization(np.zeros(2)))
-    lam = sorted((l for l in lam if l.imag > 0 and abs(l) > 2 * np.pi), key=abs)
-    np.testing.assert_allclose(zeta_id, [-l.real / abs(l) for l in lam], rtol=0.1)
+    np.testing.assert_allclose(shapes_id, shapes, atol=0.02)
+    np.testing.assert_allclose(zeta_id, zeta, rtol=0.1)
     assert res.coupled_fit.fit_error < 0.1
 
 
