@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import signal
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
-__all__ = ["requested", "request", "clear", "handler", "install"]
+__all__ = ["requested", "request", "clear", "handler", "install", "deferred"]
 
 _requested = False
 
@@ -34,9 +35,34 @@ def clear() -> None:
 
 
 def handler(signum, frame) -> None:
-    """Signal handler: the user's interrupt, raised as ``KeyboardInterrupt`` where the program is."""
+    """Signal handler: the user's interrupt, raised as ``KeyboardInterrupt`` where the program is, or
+    at the end of the :func:`deferred` section it arrives in."""
+    global _pending
     request()
+    if _deferring:
+        _pending = True
+        return
     raise KeyboardInterrupt
+
+
+_deferring = 0
+_pending = False
+
+
+@contextmanager
+def deferred() -> Iterator[None]:
+    """A section that the user's interrupt does not cut in two: a signal that arrives inside it raises
+    its ``KeyboardInterrupt`` when the section ends (e.g. a journal line and the row in memory are
+    both recorded, or neither)."""
+    global _deferring, _pending
+    _deferring += 1
+    try:
+        yield
+    finally:
+        _deferring -= 1
+    if not _deferring and _pending:
+        _pending = False
+        raise KeyboardInterrupt
 
 
 def install() -> Callable[[], None]:

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from . import interrupts
 from .errors import OutputError, ResultsError, ScenarioError
 from .metrics import METRICS
 
@@ -230,12 +231,14 @@ class Journal:
         k = self.key(row)
         if k in self.rows:
             return
-        # In memory first: an interrupt after the write must not leave a row on disk that the last
-        # snapshot lacks (a row only in memory is harmless: --resume reads the journal).
-        self.rows[k] = row
-        self._f.write(json.dumps(row, default=_json_default) + "\n")
-        self._f.flush()
-        os.fsync(self._f.fileno())
+        line = json.dumps(row, default=_json_default) + "\n"
+        # Both or neither: a user's interrupt between the two would leave a row in the last snapshot
+        # that the journal lacks, or the other way round.
+        with interrupts.deferred():
+            self.rows[k] = row
+            self._f.write(line)
+            self._f.flush()
+            os.fsync(self._f.fileno())
 
     def close(self) -> None:
         self._f.close()

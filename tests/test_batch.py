@@ -47,15 +47,20 @@ def _scenarios(model: str, n: int, rough: bool, channels: tuple[str, ...]) -> li
 
 def _same(a, b) -> None:
     assert (a.status, a.message, a.seed, a.scenario) == (b.status, b.message, b.seed, b.scenario)
+    # trajectories and readings within 1e-9 rad (rad/s); torques (N m, up to the 50 N m limit) within
+    # 1e-9 relative: the controllers' batched arithmetic may round differently in the last bits
     for f in ("theta", "phi", "theta_dot", "phi_dot", "tau", "tau_cmd", "y"):
         x, z = getattr(a, f), getattr(b, f)
         assert x.shape == z.shape, f
-        np.testing.assert_allclose(x, z, rtol=0, atol=1e-9, err_msg=f)
+        np.testing.assert_allclose(x, z, rtol=1e-9 if f.startswith("tau") else 0, atol=1e-9, err_msg=f)
     assert a.telemetry.keys() == b.telemetry.keys()
     for k in a.telemetry:
         if k.endswith("_us"):
             continue                              # wall time (mpc's solve_us)
-        np.testing.assert_allclose(a.telemetry[k], b.telemetry[k], rtol=1e-9, atol=1e-9, err_msg=k)
+        # within 1e-9 of the signal's range: a term that crosses zero (eps_tau_s1 goes from -1e3 N m to
+        # a few N m) keeps the absolute rounding of its large values
+        scale = max(1.0, float(np.nanmax(np.abs(b.telemetry[k]), initial=0.0)))
+        np.testing.assert_allclose(a.telemetry[k], b.telemetry[k], rtol=1e-9, atol=1e-9 * scale, err_msg=k)
     for k, v in a.metrics.items():
         if k in NONDETERMINISTIC_COLUMNS:
             continue                              # wall time

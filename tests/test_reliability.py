@@ -205,6 +205,36 @@ def test_the_users_interrupt_still_stops_the_run(tmp_path, hostile):
     assert "interrupted" in err and "Traceback" not in err
 
 
+def test_an_interrupt_inside_a_journal_append_lands_after_it(tmp_path, monkeypatch):
+    # The user's signal arriving while a row is recorded: the row is in memory and on disk (synced),
+    # then the KeyboardInterrupt is raised; never one without the other.
+    from flexbench import interrupts
+    from flexbench.results import Journal
+
+    j = Journal(tmp_path / "episodes.jsonl", "s", "h", resume=False)
+    real_fsync = os.fsync
+
+    def fsync_then_signal(fd):
+        real_fsync(fd)
+        interrupts.handler(signal.SIGINT, None)      # as if the signal came in the middle
+
+    monkeypatch.setattr(os, "fsync", fsync_then_signal)
+    row = {"scenario": "a", "controller": "rigid", "seed_index": 0, "status": "ok"}
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            j.append(row)
+    finally:
+        interrupts.clear()
+        j.close()
+    assert ("a", "rigid", 0) in j
+    lines = (tmp_path / "episodes.jsonl").read_text().splitlines()
+    assert len(lines) == 2 and json.loads(lines[1])["controller"] == "rigid"
+    # outside a deferred section the handler raises at once
+    with pytest.raises(KeyboardInterrupt):
+        interrupts.handler(signal.SIGINT, None)
+    interrupts.clear()
+
+
 # -- 2 and 3. directories: only our files are deleted; one run at a time --------------------------------
 
 
