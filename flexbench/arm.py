@@ -42,6 +42,7 @@ __all__ = [
     "apply_overrides",
     "build_chain",
     "compile_arm",
+    "idle_stages",
     "load_arm",
     "DEFAULT_CHAIN_JOINT",
     "fast_index",
@@ -534,9 +535,28 @@ def compile_arm(spec: mujoco.MjSpec, source: str = "model") -> ArmModel:
         tip_sites=name2id(mujoco.mjtObj.mjOBJ_SITE, "tip{}"), source=source,
     )
     _check_springs(arm)
+    model.opt.disableflags |= idle_stages(model)
     arm.params = _read_params(arm)
     arm.spec = spec.copy()
     return arm
+
+
+def idle_stages(model: mujoco.MjModel) -> int:
+    """MuJoCo's disable bits for the pipeline stages that cannot act on ``model``: collision detection
+    when no pair of geoms can collide (the arms' geoms are visual only), and the constraint solver
+    when, in addition, the model has no equality, limit or friction-loss rows. Skipping them gives the
+    same physics bit for bit (tests/test_arm.py) and a tenth less time per ``mj_step``."""
+    flags = 0
+    contype, conaffinity = model.geom_contype, model.geom_conaffinity
+    # geoms a and b collide when contype[a] & conaffinity[b] or contype[b] & conaffinity[a]
+    collides = model.npair > 0 or bool(np.any((contype[:, None] & conaffinity[None, :]) != 0))
+    if not collides:
+        flags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        constrained = (model.neq > 0 or model.jnt_limited.any() or model.tendon_limited.any()
+                       or (model.dof_frictionloss > 0).any() or (model.tendon_frictionloss > 0).any())
+        if not constrained:
+            flags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    return flags
 
 
 def batch_model(arms: Sequence[ArmModel] | ArmModel, k: int = 1) -> mujoco.MjModel:

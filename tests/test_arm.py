@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from flexbench.arm import (ArmOverrides, JointParams, OVERRIDE_KEYS, build_chain, builtin_models,
-                           compile_arm, load_arm, model_path)
+                           compile_arm, load_arm, load_spec, model_path)
 from flexbench.errors import ModelError
 
 G = 9.8
@@ -517,3 +517,39 @@ def test_joint_params_validation(field, value):
     import dataclasses
     with pytest.raises(ModelError, match=field):
         dataclasses.replace(SINGLE[0], **{field: value})
+
+
+@pytest.mark.parametrize("model, overrides, skips_solver", [
+    ("single_link", ArmOverrides(), True),
+    ("two_link", ArmOverrides(payload=0.3), True),
+    ("chain:3", ArmOverrides(), True),
+    ("single_link", ArmOverrides(actuator_lag=0.002), True),
+    ("single_link", ArmOverrides(link_friction=0.02, rotor_friction=0.01), False),   # frictionloss rows
+])
+def test_idle_stages_are_skipped_with_the_same_physics_bit_for_bit(model, overrides, skips_solver):
+    arm = load_arm(model, overrides)
+    plain = arm.spec_copy().compile()                 # the same model with every stage on
+    contact, solver = int(mujoco.mjtDisableBit.mjDSBL_CONTACT), int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    assert arm.model.opt.disableflags & contact
+    assert bool(arm.model.opt.disableflags & solver) == skips_solver
+    assert not plain.opt.disableflags & (contact | solver)
+    rng = np.random.default_rng(3)
+    u = rng.normal(scale=20.0, size=(600, arm.model.nu))
+    out = []
+    for m in (arm.model, plain):
+        d = mujoco.MjData(m)
+        d.qvel[:] = 0.5
+        for row in u:
+            d.ctrl[:] = row
+            mujoco.mj_step(m, d)
+        out.append(np.concatenate([d.qpos, d.qvel, d.act]))
+    np.testing.assert_array_equal(out[0], out[1])
+
+
+def test_a_model_whose_geoms_collide_keeps_collision_detection():
+    spec = load_spec("single_link")
+    spec.geom("link1").contype = 1
+    spec.geom("rotor1").conaffinity = 1
+    arm = compile_arm(spec)
+    assert not arm.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    assert not arm.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
