@@ -325,6 +325,8 @@ class Plant:
         status, message, k_end = "ok", "", N
         k0 = 0
         deadline = deadline_ns if deadline_ns is not None else 1 << 62
+        # the plain loop (no quantization, lag, telemetry, torque noise or pushes) tests one local
+        extras = not (quant is None and ACT is None and TEL is None and torque_noise is None and pushes is None)
         with _MujocoWarnings() as caught:
             try:
                 while k0 < N:
@@ -334,10 +336,11 @@ class Plant:
                         xk[:nq] = qpos
                         xk[nq:] = qvel
                         y = (xs[iy] if iy is not None else C @ xs) + nk   # the state the sensors read
-                        if quant is not None:
-                            y = quantize(y, quant)
-                        if ACT is not None:
-                            ACT[k] = act
+                        if extras:
+                            if quant is not None:
+                                y = quantize(y, quant)
+                            if ACT is not None:
+                                ACT[k] = act
                         t0 = clock()
                         if t0 > deadline:
                             raise EpisodeTimeout
@@ -346,15 +349,15 @@ class Plant:
                         if u.shape != shape:      # not an ndarray: AttributeError, reported below
                             raise _BadOutput(f"controller returned a torque of shape {u.shape}, expected {shape}")
                         uk[:] = u
-                        if TEL is not None:
-                            TEL[k] = telemetry
                         # this period runs on the command of da periods ago (u itself when da = 0)
-                        if torque_noise is None:
-                            ctrl[:] = uc
+                        if extras:
+                            if TEL is not None:
+                                TEL[k] = telemetry
+                            ctrl[:] = uc if torque_noise is None else uc + torque_noise[k]
+                            if pushes is not None:
+                                link_frc[th] = pushes[k]
                         else:
-                            ctrl[:] = uc + torque_noise[k]
-                        if pushes is not None:
-                            link_frc[th] = pushes[k]
+                            ctrl[:] = uc
                         step(m, d, n_sub)
                     X[k1, :nq] = qpos
                     X[k1, nq:] = qvel
