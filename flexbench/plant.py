@@ -317,7 +317,15 @@ class Plant:
         # Iterators over row views and floats, advanced together one block at a time: zip hands each
         # step its rows without an index lookup per array (several times cheaper than numpy indexing).
         # zip takes from range first, so the other iterators stop exactly at the end of the block.
-        rows_X, rows_Xs, rows_U, rows_Uf = iter(X), iter(Xf), iter(U), iter(Uf)   # Xs: late by dm; Uf: by da
+        # Each state row is written through views of its qpos and qvel parts (an Ellipsis assignment
+        # makes no slice per step); the sensors read a strided view of the sensed entries when they are
+        # a slice of the state (no indexing per step), else each late row (Xs: late by dm; Uf: by da).
+        rows_Xq, rows_Xv, rows_U, rows_Uf = iter(X[:, :nq]), iter(X[:, nq:]), iter(U), iter(Uf)
+        if isinstance(iy, slice):
+            rows_Xs, read = iter(Xf[:, iy]), None
+        else:
+            rows_Xs = iter(Xf)
+            read = (lambda xs: C @ xs) if iy is None else (lambda xs: xs[iy])  # noqa: E731
         rows_noise, rows_ref, rows_t = iter(noise), iter(ref), iter(times.tolist())
         link_frc, th = d.qfrc_applied, self.arm.theta_dof
         T_list = [0] * N        # controller wall time per step (ns), into T at the end
@@ -331,11 +339,11 @@ class Plant:
             try:
                 while k0 < N:
                     k1 = min(k0 + _BLOCK, N)
-                    for k, xk, xs, uk, uc, nk, rk, tk in zip(range(k0, k1), rows_X, rows_Xs, rows_U, rows_Uf,
-                                                              rows_noise, rows_ref, rows_t):
-                        xk[:nq] = qpos
-                        xk[nq:] = qvel
-                        y = (xs[iy] if iy is not None else C @ xs) + nk   # the state the sensors read
+                    for k, xq, xv, xs, uk, uc, nk, rk, tk in zip(range(k0, k1), rows_Xq, rows_Xv, rows_Xs, rows_U,
+                                                                  rows_Uf, rows_noise, rows_ref, rows_t):
+                        xq[...] = qpos
+                        xv[...] = qvel
+                        y = (xs if read is None else read(xs)) + nk   # the state the sensors read
                         if extras:
                             if quant is not None:
                                 y = quantize(y, quant)
@@ -348,7 +356,7 @@ class Plant:
                         T_list[k] = clock() - t0
                         if u.shape != shape:      # not an ndarray: AttributeError, reported below
                             raise _BadOutput(f"controller returned a torque of shape {u.shape}, expected {shape}")
-                        uk[:] = u
+                        uk[...] = u
                         # this period runs on the command of da periods ago (u itself when da = 0)
                         if extras:
                             if TEL is not None:
@@ -357,7 +365,7 @@ class Plant:
                             if pushes is not None:
                                 link_frc[th] = pushes[k]
                         else:
-                            ctrl[:] = uc
+                            ctrl[...] = uc
                         step(m, d, n_sub)
                     X[k1, :nq] = qpos
                     X[k1, nq:] = qvel
