@@ -241,6 +241,9 @@ def _task_result(task: Task, ep: Episode) -> TaskResult:
     return TaskResult(row, keep, ident.shaping.to_dict() if ident is not None else None)
 
 
+#: Time the closed loop runs at rest before its eigenvalues are taken (s).
+MODES_SETTLE = 1.0
+
 #: Episode-steps in one batch at most (its time series are held in memory together: ~100 B each).
 MAX_BATCH_STEPS = 4_000_000
 
@@ -319,12 +322,52 @@ def _spec_identifies(spec: ControllerSpec) -> bool:
     return make_controller(spec.target, spec.param_dict).uses_identification()
 
 
-def _work(item: Task | BatchTask | tuple[Suite, int]):
-    """The worker function: an episode (a Task), a batch of them (a BatchTask) or an identification
-    experiment (suite, scenario)."""
+@dataclass(frozen=True)
+class ModesTask:
+    """The closed-loop eigenvalues of one controller on one scenario (the ``paper`` report's analysis),
+    run by the executor beside the others; ``shaping`` as in :class:`Task`."""
+
+    suite: Suite
+    scenario_index: int
+    controller_index: int
+    shaping: dict | None = None
+
+
+def modes_task(task: ModesTask) -> dict:
+    """:func:`flexbench.analysis.loop_modes` of the task's pair, as JSON (a worker function)."""
+    from .analysis import loop_modes
+    from .executors import limit_blas_threads
+
+    # The ERA's SVD rounds differently with more BLAS threads: one thread, as in every worker, so that
+    # the eigenvalues do not depend on where (or with how many workers) they were computed.
+    limit_blas_threads(1)
+    _provide_shaping(task)
+    return loop_modes(task.suite.scenarios[task.scenario_index], task.suite.controllers[task.controller_index],
+                      settle=MODES_SETTLE).to_json()
+
+
+def _work(item: Task | BatchTask | ModesTask | tuple[Suite, int]):
+    """The worker function: an episode (a Task), a batch of them (a BatchTask), an eigenvalue analysis
+    (a ModesTask) or an identification experiment (suite, scenario)."""
     if isinstance(item, tuple):
         return identify_task(item)
+    if isinstance(item, ModesTask):
+        return modes_task(item)
     return run_batch_task(item) if isinstance(item, BatchTask) else run_task(item)
+
+
+def _loop_modes(suite: Suite, ex, shaping: dict[int, dict]) -> dict[str, dict[str, dict]]:
+    """Every (scenario, controller) pair's :func:`modes_task` on the executor's workers, in parallel;
+    a pair whose worker failed is computed here (the same function: the result does not depend on
+    where it ran)."""
+    jobs = [ModesTask(suite, si, ci, shaping.get(si)) for si in range(len(suite.scenarios))
+            for ci in range(len(suite.controllers))]
+    done: dict[tuple[int, int], dict] = {}
+    for job, res in ex.run(_work, jobs):
+        if job is not None and not isinstance(res, WorkerCrash):
+            done[job.scenario_index, job.controller_index] = res
+    return {s.name: {c.name: done[si, ci] if (si, ci) in done else modes_task(ModesTask(suite, si, ci, shaping.get(si)))
+                     for ci, c in enumerate(suite.controllers)} for si, s in enumerate(suite.scenarios)}
 
 
 def _crash_row(task: Task, message: str) -> dict:
@@ -419,6 +462,7 @@ def run_suite(suite: Suite, out: Path, *, jobs: int = 1, executor: str = "proces
             Journal.check_header(out / "episodes.jsonl", shash, lambda head: _explain_mismatch(head.get("inputs"), inputs))
         ex = None
         interrupted = False
+        modes = None
         try:
             ex = make_executor(executor, jobs, address)
             shaping = _identify(suite, ex, progress)
@@ -433,6 +477,8 @@ def run_suite(suite: Suite, out: Path, *, jobs: int = 1, executor: str = "proces
                 _save_identification(out, suite.scenarios[i], sf)
             rows, n_run, interrupted = _run_episodes(suite, out, all_tasks, journal, ex, executor, shaping,
                                                      progress, snapshot_every, batch)
+            if report and suite.report == "paper" and not interrupted and len(rows) == len(all_tasks):
+                modes = _loop_modes(suite, ex, shaping)
         except KeyboardInterrupt:
             interrupted, rows, n_run = True, [], 0
             raise
@@ -446,7 +492,7 @@ def run_suite(suite: Suite, out: Path, *, jobs: int = 1, executor: str = "proces
                                f"--resume {out}")
         if record or report:
             with rundir.track("figures", "identification"):
-                _finish(suite, out, rows, record=record, report=report, decimate=decimate)
+                _finish(suite, out, rows, record=record, report=report, decimate=decimate, modes=modes)
         return SuiteRun(out, rows, n_run)
 
 
@@ -596,7 +642,8 @@ def _save_identification(out: Path, scenario: Scenario, shaping: dict) -> None:
     atomic_write_text(p, text)
 
 
-def _finish(suite: Suite, out: Path, rows: list[dict], *, record: bool, report: bool, decimate: int = 1) -> None:
+def _finish(suite: Suite, out: Path, rows: list[dict], *, record: bool, report: bool, decimate: int = 1,
+            modes: dict | None = None) -> None:
     episodes = representative_series(out, rows)
     if record:
         from .recording import write_recording
@@ -608,11 +655,11 @@ def _finish(suite: Suite, out: Path, rows: list[dict], *, record: bool, report: 
         from .report import write_report
 
         if suite.report == "paper":
-            paper_analysis(suite, out)
+            paper_analysis(suite, out, modes)
         write_report(out, suite=suite, rows=rows, episodes=episodes)
 
 
-def paper_analysis(suite: Suite, out: Path) -> dict:
+def paper_analysis(suite: Suite, out: Path, modes: dict | None = None) -> dict:
     """The physics behind the ``paper`` report, computed at run time (``flexbench report`` only reads it).
 
     * The closed-loop eigenvalues at rest of every controller in every scenario
@@ -623,15 +670,17 @@ def paper_analysis(suite: Suite, out: Path) -> dict:
       (:mod:`flexbench.report.identification`); the other scenarios' shaping-filter records get the
       same ``_meta`` with units.
 
-    Written to ``analysis.json``; returns its content.
+    ``modes``: the eigenvalues already computed (:func:`_loop_modes`, on the run's workers), else
+    computed here one pair after the other. Written to ``analysis.json``; returns its content.
     """
     import re
 
-    from .analysis import EIGENVALUE_UNITS, loop_modes
+    from .analysis import EIGENVALUE_UNITS
     from .report.identification import safe_name, save_spectra
 
-    eig = {s.name: {c.name: loop_modes(s, c, settle=1.0).to_json() for c in suite.controllers}
-           for s in suite.scenarios}
+    eig = modes if modes is not None else {
+        s.name: {c.name: modes_task(ModesTask(suite, si, ci)) for ci, c in enumerate(suite.controllers)}
+        for si, s in enumerate(suite.scenarios)}
     analysis: dict[str, Any] = {"units": {"eigenvalues": EIGENVALUE_UNITS}, "eigenvalues": eig}
     if any(_spec_identifies(c) for c in suite.controllers):
         first = suite.scenarios[0]

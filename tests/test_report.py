@@ -288,6 +288,14 @@ def test_unreadable_or_foreign_spectra_files_are_refused(paper_run, tmp_path):
         load_spectra(good, scenario_hash="0123456789abcdef")
 
 
+def test_the_analysis_is_the_same_on_the_workers_as_in_this_process(paper_run, tmp_path):
+    # The eigenvalues run on the executor's workers (in parallel with each other) when there are any,
+    # here in the serial fixture: the same bytes (the ERA's SVD pinned to one BLAS thread in both).
+    suite, serial = paper_run
+    run_suite(suite, tmp_path / "jobs2", jobs=2, record=False)
+    assert (tmp_path / "jobs2" / "analysis.json").read_bytes() == (serial / "analysis.json").read_bytes()
+
+
 def test_analysis_json_stores_numbers_with_units(paper_run):
     _, out = paper_run
     data = json.loads((out / "analysis.json").read_text())
