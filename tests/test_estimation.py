@@ -513,6 +513,37 @@ def test_elastic_process_jacobian_vs_central_differences(model, single, two):
                                        (3.0 - B_M * phd - psi) / J_M], rtol=1e-12)
 
 
+@pytest.mark.parametrize("kind", ["elastic", "elastic-given-accel", "rigid-shaping", "rigid"])
+@pytest.mark.parametrize("model", ["single_link", "two_link"])
+def test_affine_form_equals_the_derivative_and_its_propagation(kind, model, single, two):
+    # f = L x + E [inputs]: the form BatchEKF propagates in one product, against derivative(); and one
+    # propagate() of the fused form against x + Gamma f with the same Gamma, F, Q.
+    nom = single if model == "single_link" else two
+    n, B = nom.n, 3
+    batch = NominalBatch([nom] * B)
+    rng = np.random.default_rng(21 + n)
+    th = rng.uniform(-2, 2, (B, n))
+    if kind.startswith("elastic"):
+        proc = ElasticProcess(batch, 1e-6, 1e-6)
+        x = np.concatenate([th, rng.uniform(-2, 2, (B, n)), th + rng.uniform(-0.05, 0.05, (B, n)),
+                            rng.uniform(-2, 2, (B, n))], axis=1)
+        u = ElasticInput(rng.uniform(-10, 10, (B, n)), rng.normal(size=(B, n)) if kind.endswith("accel") else None)
+    else:
+        sf = [ShapingFilter((12.0,) * n, (0.03,) * n, (50.0,) * n, (80.0,) * n)] * B
+        proc = RigidShapingProcess(batch, sf if kind == "rigid-shaping" else None, 1e-3)
+        x = np.concatenate([th, rng.uniform(-2, 2, (B, proc.dim - n))], axis=1)
+        u = RigidInput(rng.uniform(-10, 10, (B, n)), rng.normal(size=(B, n)))
+    v = np.concatenate(proc.inputs(x, u), axis=1)
+    f = np.matmul(proc.linear, x[..., None])[..., 0] + np.matmul(proc.input_matrix, v[..., None])[..., 0]
+    np.testing.assert_allclose(f, proc.derivative(x, u), rtol=1e-13, atol=1e-12)
+    H = np.eye(proc.dim)[:1]
+    ekf = BatchEKF(proc, H, np.full((B, 1, 1), 1e-8), 1e-3, x, np.broadcast_to(np.eye(proc.dim) * 1e-4,
+                                                                               (B, proc.dim, proc.dim)))
+    ekf.propagate(u)
+    expected = x + np.matmul(ekf.Gamma, proc.derivative(x, u)[..., None])[..., 0]
+    np.testing.assert_allclose(ekf.x, expected, rtol=1e-13, atol=1e-13)
+
+
 # -- the shaping filter ----------------------------------------------------------------------------------
 
 

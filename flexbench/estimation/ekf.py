@@ -28,7 +28,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from ..arm import fast_index
 
-__all__ = ["Process", "BatchProcess", "BatchEKF", "ContinuousDiscreteEKF", "discretize", "selection"]
+__all__ = ["Process", "BatchProcess", "AffineProcess", "BatchEKF", "ContinuousDiscreteEKF", "discretize", "selection"]
 
 
 class Process(Protocol):
@@ -63,6 +63,20 @@ class BatchProcess(Protocol):
 
     def jacobian(self, x: np.ndarray, u: Any) -> np.ndarray:
         """df/dx at (x, u), shape (B, dim, dim)."""
+
+
+class AffineProcess(BatchProcess, Protocol):
+    """A :class:`BatchProcess` whose ``f`` is affine in given signals: ``f(x, u) = L x + E v`` with
+    ``v`` the concatenation of :meth:`inputs` (which may depend on x nonlinearly). :class:`BatchEKF`
+    then propagates the mean as ``[I + Gamma L, Gamma E] [x; v]``, one product per sample."""
+
+    #: L, shape (B, dim, dim).
+    linear: np.ndarray
+    #: E, shape (B, dim, m).
+    input_matrix: np.ndarray
+
+    def inputs(self, x: np.ndarray, u: Any) -> tuple[np.ndarray, ...]:
+        """The parts of v, each (B, m_i), m = sum m_i."""
 
 
 def selection(H: np.ndarray) -> slice | np.ndarray | None:
@@ -298,6 +312,11 @@ class BatchEKF:
         self._count = 0
         self._sel = selection(self.H)
         self._HT = self.H.T.copy()
+        #: The process's L and E when it is an :class:`AffineProcess` (else None).
+        self._affine = ((process.linear, process.input_matrix)
+                        if all(hasattr(process, a) for a in ("linear", "input_matrix", "inputs")) else None)
+        self._FT = self.F
+        self._W = None
         #: Innovation, innovation covariance and gain of the last update.
         self.y = np.zeros((self.size, self.dim_z))
         self.S = np.zeros((self.size, self.dim_z, self.dim_z))
@@ -308,6 +327,11 @@ class BatchEKF:
         """Recompute F, Gamma and Q_d of every episode from the process Jacobian at its estimate."""
         A = self.process.jacobian(self.x, u)
         self.F, self.Gamma, self.Q = discretize(A, self._S, self.dt)
+        self._FT = self.F.transpose(0, 2, 1)
+        if self._affine is not None:
+            # x + Gamma (L x + E v) = (I + Gamma L) x + Gamma E v, as one matrix on [x; v]
+            L, E = self._affine
+            self._W = np.concatenate([np.eye(self.dim_x) + self.Gamma @ L, self.Gamma @ E], axis=2)
         self.P = 0.5 * (self.P + self.P.transpose(0, 2, 1))
 
     def propagate(self, u: Any) -> None:
@@ -315,10 +339,13 @@ class BatchEKF:
         if self._count % self.jacobian_period == 0:
             self.relinearize(u)
         self._count += 1
-        f = self.process.derivative(self.x, u)
-        self.x = self.x + np.matmul(self.Gamma, f[..., None])[..., 0]
-        F = self.F
-        self.P = np.matmul(np.matmul(F, self.P), F.transpose(0, 2, 1)) + self.Q
+        if self._W is not None:
+            xv = np.concatenate((self.x, *self.process.inputs(self.x, u)), axis=1)
+            self.x = np.matmul(self._W, xv[..., None])[..., 0]
+        else:
+            f = self.process.derivative(self.x, u)
+            self.x = self.x + np.matmul(self.Gamma, f[..., None])[..., 0]
+        self.P = np.matmul(np.matmul(self.F, self.P), self._FT) + self.Q
 
     def correct(self, z: np.ndarray) -> np.ndarray:
         """Posterior given the measurements ``z``, shape (B, dim_z); returns the innovations, (B, dim_z)."""

@@ -93,12 +93,24 @@ class RigidShapingProcess:
             self.noise_intensity = np.broadcast_to(np.eye(n) * accel_intensity, (B, n, n)).copy()
         #: The state-linear part of f (kinematics, xi in theta'', the filter), shape (B, dim, dim).
         self.linear = L
+        #: E of ``f = L x + E [a; tau_f]`` (:meth:`inputs`): a enters theta'', B tau_f enters xi''.
+        E = np.zeros((B, self.dim, 2 * n if self.shaping is not None else n))
+        E[:, n:2 * n, :n] = np.eye(n)
+        if self.shaping is not None:
+            E[:, 3 * n:, n:] = self._B
+        self.input_matrix = E
 
-    def derivative(self, x: np.ndarray, u: RigidInput) -> np.ndarray:
+    def inputs(self, x: np.ndarray, u: RigidInput) -> tuple[np.ndarray, ...]:
+        """The rigid model's acceleration a (rad/s^2) and, with a filter, the fast control tau_f (N m)."""
         n = self.n
         accel = u.accel
         if accel is None:
             accel = self.nominal.rigid_acceleration(x[:, :n], x[:, n:2 * n], u.tau_s0)
+        return (accel, u.tau_f) if self.shaping is not None else (accel,)
+
+    def derivative(self, x: np.ndarray, u: RigidInput) -> np.ndarray:
+        n = self.n
+        accel = self.inputs(x, u)[0]
         f = _mv(self.linear, x)
         f[:, n:2 * n] += accel
         if self.shaping is not None:
@@ -164,15 +176,26 @@ class ElasticProcess:
         L[:, 3 * n:, 3 * n:] = -diag(Jm_inv * Bm)
         self.linear = L
         self._diag_K = diag(K)
+        #: E of ``f = L x + E [theta''; tau]`` (:meth:`inputs`): the link acceleration is theta'',
+        #: the torque enters phi'' through J_m^-1. (The link rows of L are zero.)
+        E = np.zeros((B, 4 * n, 2 * n))
+        E[:, n:2 * n, :n] = np.eye(n)
+        E[:, 3 * n:, n:] = diag(Jm_inv)
+        self.input_matrix = E
+
+    def inputs(self, x: np.ndarray, u: ElasticInput) -> tuple[np.ndarray, np.ndarray]:
+        """The links' acceleration at x (rad/s^2; ``u.link_accel`` if given) and the torque (N m)."""
+        n = self.n
+        a = u.link_accel
+        if a is None:
+            psi = self._K * (x[:, 2 * n:3 * n] - x[:, :n])
+            a = self.nominal.link_acceleration(x[:, :n], x[:, n:2 * n], psi)
+        return a, u.tau
 
     def derivative(self, x: np.ndarray, u: ElasticInput) -> np.ndarray:
         n = self.n
         f = _mv(self.linear, x)
-        if u.link_accel is not None:
-            f[:, n:2 * n] = u.link_accel
-        else:
-            psi = self._K * (x[:, 2 * n:3 * n] - x[:, :n])
-            f[:, n:2 * n] = self.nominal.link_acceleration(x[:, :n], x[:, n:2 * n], psi)
+        f[:, n:2 * n] = self.inputs(x, u)[0]
         f[:, 3 * n:] += self._Jm_inv * u.tau
         return f
 
