@@ -644,6 +644,8 @@ def _save_identification(out: Path, scenario: Scenario, shaping: dict) -> None:
 
 def _finish(suite: Suite, out: Path, rows: list[dict], *, record: bool, report: bool, decimate: int = 1,
             modes: dict | None = None) -> None:
+    """The recording and the report of a finished run; ``modes``: :func:`_loop_modes` of a ``paper``
+    report."""
     episodes = representative_series(out, rows)
     if record:
         from .recording import write_recording
@@ -659,7 +661,7 @@ def _finish(suite: Suite, out: Path, rows: list[dict], *, record: bool, report: 
         write_report(out, suite=suite, rows=rows, episodes=episodes)
 
 
-def paper_analysis(suite: Suite, out: Path, modes: dict | None = None) -> dict:
+def paper_analysis(suite: Suite, out: Path, modes: dict) -> dict:
     """The physics behind the ``paper`` report, computed at run time (``flexbench report`` only reads it).
 
     * The closed-loop eigenvalues at rest of every controller in every scenario
@@ -670,18 +672,15 @@ def paper_analysis(suite: Suite, out: Path, modes: dict | None = None) -> dict:
       (:mod:`flexbench.report.identification`); the other scenarios' shaping-filter records get the
       same ``_meta`` with units.
 
-    ``modes``: the eigenvalues already computed (:func:`_loop_modes`, on the run's workers), else
-    computed here one pair after the other. Written to ``analysis.json``; returns its content.
+    ``modes``: the eigenvalues, computed by :func:`_loop_modes` on the run's workers. Written to
+    ``analysis.json``; returns its content.
     """
     import re
 
     from .analysis import EIGENVALUE_UNITS
     from .report.identification import safe_name, save_spectra
 
-    eig = modes if modes is not None else {
-        s.name: {c.name: modes_task(ModesTask(suite, si, ci)) for ci, c in enumerate(suite.controllers)}
-        for si, s in enumerate(suite.scenarios)}
-    analysis: dict[str, Any] = {"units": {"eigenvalues": EIGENVALUE_UNITS}, "eigenvalues": eig}
+    analysis: dict[str, Any] = {"units": {"eigenvalues": EIGENVALUE_UNITS}, "eigenvalues": modes}
     if any(_spec_identifies(c) for c in suite.controllers):
         first = suite.scenarios[0]
         try:

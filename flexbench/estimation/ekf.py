@@ -315,8 +315,8 @@ class BatchEKF:
         #: The process's L and E when it is an :class:`AffineProcess` (else None).
         self._affine = ((process.linear, process.input_matrix)
                         if all(hasattr(process, a) for a in ("linear", "input_matrix", "inputs")) else None)
-        self._FT = self.F
-        self._W = None
+        self._FT = self.F.transpose(0, 2, 1)
+        self._W = None            # [I + Gamma L, Gamma E] of an affine process, formed at relinearisation
         #: Innovation, innovation covariance and gain of the last update.
         self.y = np.zeros((self.size, self.dim_z))
         self.S = np.zeros((self.size, self.dim_z, self.dim_z))

@@ -25,6 +25,13 @@ def _mv(M: np.ndarray, x: np.ndarray) -> np.ndarray:
     return np.matmul(M, x[..., None])[..., 0]
 
 
+def _affine(process, x: np.ndarray, u) -> np.ndarray:
+    """``f = L x + E v`` of a process with ``linear`` (L), ``input_matrix`` (E) and ``inputs`` (the parts
+    of v): the one place its derivative is formed, shape (B, dim)."""
+    v = np.concatenate(process.inputs(x, u), axis=1)
+    return _mv(process.linear, x) + _mv(process.input_matrix, v)
+
+
 @dataclass
 class RigidInput:
     """Input of :class:`RigidShapingProcess` over one sample, each shape (B, n).
@@ -75,7 +82,7 @@ class RigidShapingProcess:
         if self.shaping is not None:
             if len(self.shaping) != B or any(sf.n != n for sf in self.shaping):
                 raise ValueError(f"need one shaping filter of {n} joints per episode ({B})")
-            self._B = np.stack([sf.B for sf in self.shaping])                # (B, n, n)
+            B_f = np.stack([sf.B for sf in self.shaping])                    # (B, n, n)
             L[:, n:2 * n, 2 * n:3 * n] = np.eye(n)
             L[:, 2 * n:3 * n, 3 * n:] = np.eye(n)
             L[:, 3 * n:, 2 * n:3 * n] = -np.stack([sf.Lambda_b for sf in self.shaping])
@@ -97,7 +104,7 @@ class RigidShapingProcess:
         E = np.zeros((B, self.dim, 2 * n if self.shaping is not None else n))
         E[:, n:2 * n, :n] = np.eye(n)
         if self.shaping is not None:
-            E[:, 3 * n:, n:] = self._B
+            E[:, 3 * n:, n:] = B_f
         self.input_matrix = E
 
     def inputs(self, x: np.ndarray, u: RigidInput) -> tuple[np.ndarray, ...]:
@@ -109,13 +116,7 @@ class RigidShapingProcess:
         return (accel, u.tau_f) if self.shaping is not None else (accel,)
 
     def derivative(self, x: np.ndarray, u: RigidInput) -> np.ndarray:
-        n = self.n
-        accel = self.inputs(x, u)[0]
-        f = _mv(self.linear, x)
-        f[:, n:2 * n] += accel
-        if self.shaping is not None:
-            f[:, 3 * n:] += _mv(self._B, u.tau_f)
-        return f
+        return _affine(self, x, u)
 
     def jacobian(self, x: np.ndarray, u: RigidInput) -> np.ndarray:
         n = self.n
@@ -165,7 +166,7 @@ class ElasticProcess:
         S = np.diag(np.r_[np.full(n, accel_intensity), np.full(n, motor_intensity)])
         self.noise_intensity = np.broadcast_to(S, (B, 2 * n, 2 * n)).copy()
         K, Jm_inv, Bm = nominal.K, 1.0 / nominal.J_m, nominal.B_m
-        self._K, self._Jm_inv = K, Jm_inv
+        self._K = K
         # The state-linear part of f: kinematics and the motor rows (the link rows are nonlinear).
         diag = lambda v: v[:, :, None] * np.eye(n)  # noqa: E731  (B, n) -> (B, n, n)
         L = np.zeros((B, 4 * n, 4 * n))
@@ -193,11 +194,7 @@ class ElasticProcess:
         return a, u.tau
 
     def derivative(self, x: np.ndarray, u: ElasticInput) -> np.ndarray:
-        n = self.n
-        f = _mv(self.linear, x)
-        f[:, n:2 * n] = self.inputs(x, u)[0]
-        f[:, 3 * n:] += self._Jm_inv * u.tau
-        return f
+        return _affine(self, x, u)
 
     def jacobian(self, x: np.ndarray, u: ElasticInput) -> np.ndarray:
         n = self.n
