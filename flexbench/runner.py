@@ -303,9 +303,18 @@ def _run_units(ex, units: list[Task | BatchTask]):
         elif isinstance(unit, BatchTask) and isinstance(res, WorkerCrash):
             crashed.extend(unit.tasks)
         else:
-            yield from _results(unit, res)
+            yield from _stamped(_results(unit, res))
     if crashed:
-        yield from ex.run(_work, crashed)
+        yield from _stamped(ex.run(_work, crashed))
+
+
+def _stamped(pairs):
+    """The pairs with the parent's provenance on every row: one flexbench version and commit for the
+    whole run, whichever worker (started when) made the row."""
+    for task, res in pairs:
+        if task is not None and not isinstance(res, WorkerCrash):
+            res.row.update(provenance())
+        yield task, res
 
 
 def identify_task(job: tuple[Suite, int]) -> tuple[int, dict | None, str]:

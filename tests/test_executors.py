@@ -100,3 +100,27 @@ def test_ray_gives_the_serial_rows(suite, serial_rows, tmp_path):
     finally:
         ray.shutdown()
     assert _rows(tmp_path) == serial_rows
+
+
+class _StaleWorkers(SerialExecutor):
+    """A serial executor whose "workers" stamp their rows with another checkout's commit, as workers
+    started before a commit (or an edit) of the checkout would."""
+
+    def run(self, fn, items):
+        for item, res in super().run(fn, items):
+            for r in (res if isinstance(res, list) else [res]):
+                if item is not None and hasattr(r, "row"):
+                    r.row["git_commit"] = "0123456789ab-stale"
+            yield item, res
+
+
+def test_every_row_carries_the_parents_provenance(suite):
+    """One run, one commit: the parent stamps its own provenance on the rows that workers made."""
+    from flexbench.results import provenance
+    from flexbench.runner import _run_units, make_batches, tasks_of
+
+    tasks = tasks_of(suite)
+    for batch in (1, 2):
+        pairs = [(t, r) for t, r in _run_units(_StaleWorkers(), make_batches(tasks, batch)) if t is not None]
+        assert len(pairs) == len(tasks)
+        assert {r.row["git_commit"] for _, r in pairs} == {provenance()["git_commit"]}
