@@ -209,6 +209,29 @@ def test_batched_slow_law_rows_equal_one_episode_each(model, corrective):
     assert np.abs(tau[0] - tau[1]).max() > 1e-6
 
 
+@pytest.mark.parametrize("model", ["single_link", "two_link"])
+def test_slow_law_on_path_is_the_law_at_zero_error(model):
+    """on_path(ref) is the law at theta = theta_d, theta' = theta_d' bit for bit (e = 0, so the gains
+    add exact zeros), and point_weights give psi_s0, psi_s0' and E tau_s1 from the points."""
+    models = [NominalModel.build(model, ArmOverrides(eps=e)) for e in (0.01, 0.02)]
+    n = models[0].n
+    lp, lv = np.full(n, 16.0), np.full(n, 8.0)
+    law, on_path = (BatchSlowLaw(NominalBatch(models), lp, lv) for _ in range(2))
+    w = on_path.point_weights()
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        ref = rng.uniform(-1, 1, (2, 5, n))
+        tau = law(ref[:, 0], ref[:, 1], ref)
+        np.testing.assert_array_equal(on_path.on_path(ref), tau)
+        np.testing.assert_array_equal(on_path.terms.psi_s0, law.terms.psi_s0)
+        np.testing.assert_array_equal(on_path.terms.eps_tau_s1, law.terms.eps_tau_s1)
+        np.testing.assert_array_equal(on_path.psi_s0_dot(), law.psi_s0_dot())
+        pts = on_path.points
+        for key, value in (("psi_s0", law.terms.psi_s0), ("psi_s0_dot", law.psi_s0_dot()),
+                           ("eps_tau_s1", law.terms.eps_tau_s1)):
+            np.testing.assert_allclose((w[key] * pts).sum(axis=1), value, rtol=1e-12, atol=1e-9)
+
+
 def _batch_vs_single(two, rtol):
     rng = np.random.default_rng(11)
     th, thd, thdd = rng.normal(size=(3, 2)), rng.normal(size=(3, 2)), rng.normal(size=(3, 2))

@@ -106,14 +106,17 @@ class InverseDynamicsPDController(BatchController):
         # phi_d and phi_d' at t from the evaluation at t + delta: a Taylor step back of E psi,
         #   E psi(t) = E (psi - delta psi' + delta^2/2 psi''),   E psi'(t) = E (psi' - delta psi''),
         # with psi'' from the corrective term E tau_s1 = E (B_m psi' + J_m psi'') of (21): linear in
-        # psi_s0, psi_s0' and E tau_s1 with these per-joint coefficients (B, n)
+        # psi_s0, psi_s0' and E tau_s1 with per-joint coefficients (B, n), so linear in psi_s0 at the
+        # slow law's three points: phi_d - theta_d and phi_d' - theta_d' are weights (B, 2, 3, n) on them
         eps, r_m = nom.eps, nom.B_m / nom.J_m
-        self._phi_psi = eps
-        self._phi_psi1 = -delta * eps * (1.0 + 0.5 * delta * r_m)
-        self._phi_tau1 = 0.5 * delta**2 / nom.J_m
-        self._rate_psi1 = eps * (1.0 + delta * r_m)
-        self._rate_tau1 = -delta / nom.J_m
-        self.tm = self.declare_telemetry(phi_d=n, phi_d_dot=n, phi_dot_hat=n, tau_ff=n)
+        w = self.law.point_weights()
+        psi, rate, tau1 = (w[k] for k in ("psi_s0", "psi_s0_dot", "eps_tau_s1"))
+        phi_psi, phi_rate, phi_tau1 = eps, -delta * eps * (1.0 + 0.5 * delta * r_m), 0.5 * delta**2 / nom.J_m
+        rate_rate, rate_tau1 = eps * (1.0 + delta * r_m), -delta / nom.J_m
+        W = np.stack([phi_psi[:, None] * psi + phi_rate[:, None] * rate + phi_tau1[:, None] * tau1,
+                      rate_rate[:, None] * rate + rate_tau1[:, None] * tau1], axis=1)
+        self._W_phi = np.ascontiguousarray(W.transpose(0, 3, 1, 2))     # (B, n, 2, 3): a product per joint
+        self.declare_telemetry(phi_d=n, phi_d_dot=n, phi_dot_hat=n, tau_ff=n)
 
     def feedforward(self, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """tau_ff (N m), phi_d (rad) and phi_d' (rad/s) of the path, each (B, n).
@@ -131,19 +134,13 @@ class InverseDynamicsPDController(BatchController):
             ext[:, N_DERIV] = ref[:, N_DERIV - 1]       # the previous snap, for the next instant
         else:
             r = ref
-        tau_ff = law(r[:, 0], r[:, 1], r)
-        terms = law.terms
-        psi, psi_dot, eps_tau_s1 = terms.psi_s0, law.psi_s0_dot(), terms.eps_tau_s1
-        phi_d = ref[:, 0] + self._phi_psi * psi + self._phi_psi1 * psi_dot + self._phi_tau1 * eps_tau_s1
-        phi_d_dot = ref[:, 1] + self._rate_psi1 * psi_dot + self._rate_tau1 * eps_tau_s1
-        return tau_ff, phi_d, phi_d_dot
+        tau_ff = law.on_path(r)
+        terms = np.matmul(self._W_phi, law.points.transpose(0, 2, 1)[..., None])     # (B, n, 2, 1)
+        phi = ref[:, :2] + terms[..., 0].transpose(0, 2, 1)                       # (B, 2, n)
+        return tau_ff, phi[:, 0], phi[:, 1]
 
     def step_batch(self, t: float, y: np.ndarray, ref: np.ndarray) -> np.ndarray:
         phi, phi_dot = self.pd.measure(y)
         tau_ff, phi_d, phi_d_dot = self.feedforward(ref)
-        tm = self.tm
-        tm.phi_d[:] = phi_d
-        tm.phi_d_dot[:] = phi_d_dot
-        tm.phi_dot_hat[:] = phi_dot
-        tm.tau_ff[:] = tau_ff
+        np.concatenate((phi_d, phi_d_dot, phi_dot, tau_ff), axis=1, out=self.telemetry_batch)
         return self.pd.track(tau_ff, phi_d, phi_d_dot, phi, phi_dot)

@@ -422,7 +422,7 @@ class MPCController(BatchController):
         """x_d = [theta_d, theta_d', phi_d, phi_d'], shape (B, 4n), and u_ff (N m), shape (B, n), at the
         reference ``ref`` (B, 5, n): the slow law on the path, phi_d = theta_d + E psi_s0."""
         law = self.law
-        u_ff = law(ref[:, 0], ref[:, 1], ref)
+        u_ff = law.on_path(ref)
         eps = self._eps
         x_d = np.concatenate([ref[:, 0], ref[:, 1], ref[:, 0] + eps * law.terms.psi_s0,
                               ref[:, 1] + eps * law.psi_s0_dot()], axis=1)
@@ -448,8 +448,8 @@ class MPCController(BatchController):
         # The path now and one and two intervals ahead (the reference's 4th-order Taylor series).
         refs = np.matmul(self._shift, ref[:, None])                         # (B, 3, 5, n)
         x_d, u0 = self._desired(refs[:, 0])
-        u1 = self.law(refs[:, 1, 0], refs[:, 1, 1], refs[:, 1])
-        u2 = self.law(refs[:, 2, 0], refs[:, 2, 1], refs[:, 2])
+        u1 = self.law.on_path(refs[:, 1])
+        u2 = self.law.on_path(refs[:, 2])
         dx0 = x - x_d
         if self.integral:
             # z = int (theta - theta_d) dt by the trapezoid over the last interval, held where the

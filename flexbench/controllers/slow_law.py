@@ -114,6 +114,7 @@ class SlowLaw:
                             eps * (B_m / (2 * h) + J_m / h**2),       # psi(+h)
                             eps * (-B_m / (2 * h) + J_m / h**2)],     # psi(-h)
                            axis=1)                                     # (B, 3, n)
+        self._W_rows = np.ascontiguousarray(self._W.transpose(0, 2, 1)[:, :, None])   # (B, n, 1, 3)
         self._half_over_h = 0.5 / h
         z = np.zeros((B, n))
         self.terms = SlowTerms(z, z, z, z)
@@ -129,24 +130,51 @@ class SlowLaw:
         # [e2; e3; e4] = C [e; e'] (one product for all joints and episodes)
         e = (D[:, :2] - ref[:, :2]).reshape(B, 2 * n)
         np.add(ref[:, 2:], (e @ self._CT).reshape(B, 3, n), out=D[:, 2:])
-        v = D[:, 2].copy()
+        return self._law(D, theta_dot, D[:, 2].copy(), self.J_l)
+
+    def on_path(self, ref: np.ndarray) -> np.ndarray:
+        """Slow control tau_s (N m), shape (B, n), on the path itself: theta = theta_d and theta' =
+        theta_d', so e = 0, v = theta_d'' and the gains never act (the exact inverse dynamics of the
+        path on the reduced model), for ``ref`` of shape (B, 5, n). Leaves :attr:`J_l` as it was."""
+        return self._law(ref, ref[:, 1], ref[:, 2], None)
+
+    def _law(self, D: np.ndarray, theta_dot: np.ndarray, v: np.ndarray, J_l: np.ndarray | None) -> np.ndarray:
+        """(14), (17) and (21) at the Taylor data ``D`` = [theta, theta', v, v', v''] of the reduced
+        closed loop, shape (B, 5, n); J_l at theta into ``J_l`` if given."""
+        B, n = D.shape[0], D.shape[2]
         Psi = self._Psi
         if not self.corrective:
-            self._eval(D[:, None, 0], D[:, None, 1], D[:, None, 2], out=Psi, inertia_out=self.J_l)   # (14)
+            self._eval(D[:, None, 0], D[:, None, 1], D[:, None, 2], out=Psi, inertia_out=J_l)   # (14)
         else:
             # theta, theta', theta'' at 0, +h and -h on the Taylor path of the reduced closed loop,
             # and psi_s0 at the three points in one batched evaluation.
             X = np.matmul(self._taylor, D).reshape(B, 3, 3, n)
-            self._eval(X[:, :, 0], X[:, :, 1], X[:, :, 2], out=Psi, inertia_out=self.J_l)
+            self._eval(X[:, :, 0], X[:, :, 1], X[:, :, 2], out=Psi, inertia_out=J_l)
         psi = Psi[:, 0].copy()                                          # (14)
         tau_s0 = psi + self._J_m * v + self._B_m * theta_dot           # (17)
         t = self.terms
         t.tau_s0, t.psi_s0, t.v = tau_s0, psi, v
         if not self.corrective:
             return tau_s0
-        eps_tau_s1 = (self._W * Psi).sum(axis=1)                       # E (21)
+        # E (21): per joint, the weights (1, 3) times psi_s0 at the points (3, 1)
+        eps_tau_s1 = np.matmul(self._W_rows, Psi.transpose(0, 2, 1)[..., None])[..., 0, 0]
         t.eps_tau_s1 = eps_tau_s1
         return tau_s0 + eps_tau_s1
+
+    def point_weights(self) -> dict[str, np.ndarray]:
+        """psi_s0, psi_s0' and E tau_s1 of the corrective law as weights on psi_s0 at its three
+        points (0, +h, -h), each (B, 3, n): a quantity is ``(w * law.points).sum(axis=1)``."""
+        B, n = self._W.shape[0], self._W.shape[2]
+        psi, rate = np.zeros((B, 3, n)), np.zeros((B, 3, n))
+        psi[:, 0] = 1.0
+        rate[:, 1], rate[:, 2] = self._half_over_h, -self._half_over_h
+        return {"psi_s0": psi, "psi_s0_dot": rate, "eps_tau_s1": self._W.copy()}
+
+    @property
+    def points(self) -> np.ndarray:
+        """psi_s0 (N m) at the points of the last call (0, +h, -h; 0 alone without the corrective
+        term), shape (B, 3 or 1, n): the evaluator's buffer, overwritten by the next call."""
+        return self._Psi
 
     def psi_s0_dot(self) -> np.ndarray:
         """psi_s0' of the last call, (19) with the E terms neglected (N m/s), shape (B, n)."""

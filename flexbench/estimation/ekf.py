@@ -30,6 +30,8 @@ from ..arm import fast_index
 
 __all__ = ["Process", "BatchProcess", "AffineProcess", "BatchEKF", "ContinuousDiscreteEKF", "discretize", "selection"]
 
+_ADJUGATE_SIGNS = np.array([[1.0, -1.0], [-1.0, 1.0]])   # adj S of a 2 x 2 S is S[::-1, ::-1] times these
+
 
 class Process(Protocol):
     """A continuous-time process model for :class:`ContinuousDiscreteEKF`."""
@@ -321,7 +323,6 @@ class BatchEKF:
         self.y = np.zeros((self.size, self.dim_z))
         self.S = np.zeros((self.size, self.dim_z, self.dim_z))
         self.K = np.zeros((self.size, self.dim_x, self.dim_z))
-        self._S_inv = np.zeros((self.size, self.dim_z, self.dim_z))
 
     def relinearize(self, u: Any) -> None:
         """Recompute F, Gamma and Q_d of every episode from the process Jacobian at its estimate."""
@@ -361,14 +362,10 @@ class BatchEKF:
         if self.dim_z == 1:
             K = PHT / S
         elif self.dim_z == 2:
-            # S^-1 in closed form (numpy's solve costs more than the update itself on 2 x 2 matrices)
-            Si = self._S_inv
+            # S^-1 = adj(S) / det(S) in closed form (numpy's solve costs more than the update itself
+            # on 2 x 2 matrices): adj [[a, b], [c, d]] = [[d, -b], [-c, a]]
             det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
-            Si[:, 0, 0] = S[:, 1, 1] / det
-            Si[:, 1, 1] = S[:, 0, 0] / det
-            Si[:, 0, 1] = -S[:, 0, 1] / det
-            Si[:, 1, 0] = -S[:, 1, 0] / det
-            K = np.matmul(PHT, Si)
+            K = np.matmul(PHT, S[:, ::-1, ::-1] * _ADJUGATE_SIGNS) / det[:, None, None]
         else:
             K = np.linalg.solve(S, PHT.transpose(0, 2, 1)).transpose(0, 2, 1)
         y = z - hx
