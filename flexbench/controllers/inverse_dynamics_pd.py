@@ -92,15 +92,15 @@ class InverseDynamicsPDController(BatchController):
         n, p = c0.n_joints, self.params
         self.nominal = nom = NominalBatch([c.nominal for c in contexts])
         self.pd = MotorPD(p, contexts, nom)
-        # On the path e = 0, so the slow law's gains never act: any Hurwitz pair will do.
-        self.law = SlowLaw(nom, np.ones(n), np.ones(n), corrective=True)
-        self._delta = delta = p.lead * c0.dt
+        delta = p.lead * c0.dt
         # ref(t + delta) = S [ref(t); theta_d^(5)] with theta_d^(5) = (snap(t) - snap(t - dt)) / dt:
         # one product with the previous snap as a 6th row, S folded accordingly
         S = taylor_shift(delta)
         S[:, N_DERIV - 1] += S[:, N_DERIV] / c0.dt
         S[:, N_DERIV] /= -c0.dt
-        self._S = S
+        # On the path e = 0, so the slow law's gains never act: any Hurwitz pair will do. The law
+        # takes the shifted path from the extended rows (one product for its points and the shift).
+        self.law = SlowLaw(nom, np.ones(n), np.ones(n), corrective=True, path=S)
         self._ref_ext = np.zeros((len(contexts), N_DERIV + 1, n))
         self._ref_ext[:, N_DERIV] = np.stack([c.ref0[N_DERIV - 1] for c in contexts])
         # phi_d and phi_d' at t from the evaluation at t + delta: a Taylor step back of E psi,
@@ -127,14 +127,10 @@ class InverseDynamicsPDController(BatchController):
         instant (the snap's rate is differenced between calls).
         """
         law = self.law
-        if self._delta:
-            ext = self._ref_ext
-            ext[:, :N_DERIV] = ref
-            r = np.matmul(self._S, ext)
-            ext[:, N_DERIV] = ref[:, N_DERIV - 1]       # the previous snap, for the next instant
-        else:
-            r = ref
-        tau_ff = law.on_path(r)
+        ext = self._ref_ext
+        ext[:, :N_DERIV] = ref
+        tau_ff = law.on_path(ext)
+        ext[:, N_DERIV] = ref[:, N_DERIV - 1]           # the previous snap, for the next instant
         terms = np.matmul(self._W_phi, law.points.transpose(0, 2, 1)[..., None])     # (B, n, 2, 1)
         phi = ref[:, :2] + terms[..., 0].transpose(0, 2, 1)                       # (B, 2, n)
         return tau_ff, phi[:, 0], phi[:, 1]

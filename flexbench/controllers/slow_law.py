@@ -80,10 +80,13 @@ class SlowLaw:
         Add the corrective term E tau_s1 (False gives the rigid computed torque tau_s0 alone).
     h : float
         Time step of the central differences for psi_s0' and psi_s0'' (s).
+    path : ndarray, shape (5, m), optional
+        What :meth:`on_path` is given: the path's [theta_d, ..., theta_d''''] is ``path @ rows`` of
+        the m rows passed (default: the five themselves), e.g. a Taylor shift of the reference.
     """
 
     def __init__(self, nominal: NominalBatch, lp: np.ndarray, lv: np.ndarray, corrective: bool = True,
-                 h: float = 2e-4) -> None:
+                 h: float = 2e-4, path: np.ndarray | None = None) -> None:
         check_hurwitz(lp, lv)
         self.nominal = nominal
         self.lp = np.asarray(lp, dtype=float)
@@ -102,7 +105,10 @@ class SlowLaw:
         # episodes at once as [e; e'] @ C^T
         C = np.hstack([np.vstack([np.diag(c) for c in C_e]), np.vstack([np.diag(c) for c in C_de])])
         self._CT = C.T.copy()
-        self._taylor = _taylor_rows(self.h)
+        self._taylor = _taylor_rows(self.h) if corrective else np.eye(5)[:3]
+        # on_path: the Taylor points of the path and its theta_d', theta_d'' in one product with the rows
+        lift = np.eye(5) if path is None else np.asarray(path, dtype=float)
+        self._on_path = np.vstack([self._taylor @ lift, lift[1:3]])
         self._eval = nominal.evaluator(3 if corrective else 1)
         self._D = np.zeros((B, 5, n))
         self._Psi = np.zeros((B, 3 if corrective else 1, n))      # psi_s0 at 0, +h, -h
@@ -130,26 +136,29 @@ class SlowLaw:
         # [e2; e3; e4] = C [e; e'] (one product for all joints and episodes)
         e = (D[:, :2] - ref[:, :2]).reshape(B, 2 * n)
         np.add(ref[:, 2:], (e @ self._CT).reshape(B, 3, n), out=D[:, 2:])
-        return self._law(D, theta_dot, D[:, 2].copy(), self.J_l)
+        # theta, theta', theta'' at 0, +h and -h on the Taylor path of the reduced closed loop (at 0
+        # alone without the corrective term)
+        X = np.matmul(self._taylor, D) if self.corrective else D[:, :3]
+        return self._law(X, theta_dot, D[:, 2].copy(), self.J_l)
 
-    def on_path(self, ref: np.ndarray) -> np.ndarray:
+    def on_path(self, rows: np.ndarray) -> np.ndarray:
         """Slow control tau_s (N m), shape (B, n), on the path itself: theta = theta_d and theta' =
         theta_d', so e = 0, v = theta_d'' and the gains never act (the exact inverse dynamics of the
-        path on the reduced model), for ``ref`` of shape (B, 5, n). Leaves :attr:`J_l` as it was."""
-        return self._law(ref, ref[:, 1], ref[:, 2], None)
+        path on the reduced model). ``rows`` (B, m, n) give the path through ``path`` (by default
+        they are the reference itself, (B, 5, n)). Leaves :attr:`J_l` as it was."""
+        X = np.matmul(self._on_path, rows)
+        k = len(self._taylor)
+        return self._law(X[:, :k], X[:, k], X[:, k + 1], None)
 
-    def _law(self, D: np.ndarray, theta_dot: np.ndarray, v: np.ndarray, J_l: np.ndarray | None) -> np.ndarray:
-        """(14), (17) and (21) at the Taylor data ``D`` = [theta, theta', v, v', v''] of the reduced
-        closed loop, shape (B, 5, n); J_l at theta into ``J_l`` if given."""
-        B, n = D.shape[0], D.shape[2]
+    def _law(self, X: np.ndarray, theta_dot: np.ndarray, v: np.ndarray, J_l: np.ndarray | None) -> np.ndarray:
+        """(14), (17) and (21) from the Taylor points ``X`` (B, 3 k, n): (theta, theta', theta'') at
+        each of the k = 3 points 0, +h, -h (k = 1, the point 0, without the corrective term), with
+        theta' and v (B, n) at 0; J_l at theta into ``J_l`` if given."""
+        B, n = X.shape[0], X.shape[2]
+        X = X.reshape(B, -1, 3, n)
         Psi = self._Psi
-        if not self.corrective:
-            self._eval(D[:, None, 0], D[:, None, 1], D[:, None, 2], out=Psi, inertia_out=J_l)   # (14)
-        else:
-            # theta, theta', theta'' at 0, +h and -h on the Taylor path of the reduced closed loop,
-            # and psi_s0 at the three points in one batched evaluation.
-            X = np.matmul(self._taylor, D).reshape(B, 3, 3, n)
-            self._eval(X[:, :, 0], X[:, :, 1], X[:, :, 2], out=Psi, inertia_out=J_l)
+        # psi_s0 at the points in one batched evaluation (14)
+        self._eval(X[:, :, 0], X[:, :, 1], X[:, :, 2], out=Psi, inertia_out=J_l)
         psi = Psi[:, 0].copy()                                          # (14)
         tau_s0 = psi + self._J_m * v + self._B_m * theta_dot           # (17)
         t = self.terms
