@@ -138,7 +138,7 @@ class SlowLaw:
         np.add(ref[:, 2:], (e @ self._CT).reshape(B, 3, n), out=D[:, 2:])
         # theta, theta', theta'' at 0, +h and -h on the Taylor path of the reduced closed loop (at 0
         # alone without the corrective term)
-        X = np.matmul(self._taylor, D) if self.corrective else D[:, :3]
+        X = np.matmul(self._taylor, D).reshape(B, 3, 3, n) if self.corrective else D[:, None, :3]
         return self._law(X, theta_dot, D[:, 2].copy(), self.J_l)
 
     def on_path(self, rows: np.ndarray) -> np.ndarray:
@@ -148,14 +148,12 @@ class SlowLaw:
         they are the reference itself, (B, 5, n)). Leaves :attr:`J_l` as it was."""
         X = np.matmul(self._on_path, rows)
         k = len(self._taylor)
-        return self._law(X[:, :k], X[:, k], X[:, k + 1], None)
+        return self._law(X[:, :k].reshape(X.shape[0], k // 3, 3, X.shape[2]), X[:, k], X[:, k + 1], None)
 
     def _law(self, X: np.ndarray, theta_dot: np.ndarray, v: np.ndarray, J_l: np.ndarray | None) -> np.ndarray:
-        """(14), (17) and (21) from the Taylor points ``X`` (B, 3 k, n): (theta, theta', theta'') at
+        """(14), (17) and (21) from the Taylor points ``X`` (B, k, 3, n): (theta, theta', theta'') at
         each of the k = 3 points 0, +h, -h (k = 1, the point 0, without the corrective term), with
         theta' and v (B, n) at 0; J_l at theta into ``J_l`` if given."""
-        B, n = X.shape[0], X.shape[2]
-        X = X.reshape(B, -1, 3, n)
         Psi = self._Psi
         # psi_s0 at the points in one batched evaluation (14)
         self._eval(X[:, :, 0], X[:, :, 1], X[:, :, 2], out=Psi, inertia_out=J_l)
