@@ -4,6 +4,7 @@ action scaling; bad ``policy`` values are one line naming what is allowed."""
 from __future__ import annotations
 
 import importlib.util
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,7 +18,7 @@ from flexbench.errors import FlexbenchError, ParameterError
 from flexbench.harness import run_episode
 from flexbench.measurement import MeasurementSpec
 from flexbench.nominal import NominalModel
-from flexbench.scenario import ControllerSpec, Scenario
+from flexbench.scenario import ControllerSpec, Scenario, load_suite
 
 import rl_policies
 
@@ -130,3 +131,21 @@ def test_model_file_without_stable_baselines3(tmp_path):
     f.write_bytes(b"PK")
     with pytest.raises(ParameterError, match=r'needs stable_baselines3 \(pip install "flexbench\[rl\]"\)'):
         make_controller("policy", {"policy": str(f)}).check_inputs()
+
+
+PPO_DIR = Path(__file__).resolve().parents[1] / "benchmarks" / "ppo"
+
+
+@pytest.mark.parametrize("scenario,documented", [("nominal", 0.0527), ("mismatch", 0.0570)])
+def test_the_trained_ppo_policy_tracks_as_documented(monkeypatch, scenario, documented):
+    """benchmarks/ppo/ppo_single_link.py (PPO trained by benchmarks/train_ppo.py, docs/rl.md attempt
+    4, exported to numpy) in the paper suite's episode of seed index 0: the documented RMS error (to
+    2 %), under half of pd-gravity's 0.145 rad."""
+    monkeypatch.syspath_prepend(str(PPO_DIR))
+    suite = load_suite("paper")
+    s = next(x for x in suite.scenarios if x.name == scenario)
+    ep = run_episode(s, ControllerSpec("policy", {"policy": "ppo_single_link:policy"}),
+                     suite.episode_seeds[0])
+    assert ep.status == "ok", ep.message
+    assert ep.metrics["rms_error"] == pytest.approx(documented, rel=0.02)
+    assert ep.metrics["rms_error"] < 0.145 / 2
