@@ -184,7 +184,6 @@ def _row_tail(task: Task, row: dict) -> dict:
     row.update({f"axis_{k.replace('.', '_')}": v for k, v in scenario.axes})
     if scenario.family:
         row["family"] = scenario.family
-    row.update(provenance())
     row["scenario_hash"] = scenario.hash()
     return row
 
@@ -310,7 +309,7 @@ def _run_units(ex, units: list[Task | BatchTask]):
 
 def _stamped(pairs):
     """The pairs with the parent's provenance on every row: one flexbench version and commit for the
-    whole run, whichever worker (started when) made the row."""
+    whole run, whichever worker (started when) made the row; workers do not compute it."""
     for task, res in pairs:
         if task is not None and not isinstance(res, WorkerCrash):
             res.row.update(provenance())
@@ -383,7 +382,7 @@ def _crash_row(task: Task, message: str) -> dict:
     row = _row_head(task, "error")
     row.update({k: float("nan") for k in METRICS})
     row.update(t_end=0.0, message=message)
-    return _row_tail(task, row)
+    return _row_tail(task, row) | provenance()        # made in the parent, as _stamped stamps the others
 
 
 def check_output_dir(out: Path) -> Path:
