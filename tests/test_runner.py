@@ -143,6 +143,13 @@ def series_content(d: Path) -> dict:
     return out
 
 
+def row_diffs(a: list[dict], b: list[dict], skip: tuple[str, ...] = ()) -> list[tuple]:
+    """(row, column, value in a, value in b) of every cell that differs (a readable failure)."""
+    out = [(i, k, x.get(k), y.get(k)) for i, (x, y) in enumerate(zip(a, b))
+           for k in sorted(x.keys() | y.keys()) if k not in skip and x.get(k) != y.get(k)]
+    return out + ([("rows", len(a), len(b))] if len(a) != len(b) else [])
+
+
 def assert_same_series(a: dict, b: dict) -> None:
     assert a.keys() == b.keys()
     for k in a:
@@ -279,7 +286,9 @@ def test_resume_after_sigkill(tmp_path):
     rows = csv_rows(out)
     keys = [(r["scenario"], r["controller"], r["seed_index"]) for r in rows]
     assert len(keys) == len(set(keys)) == total
-    assert rows == csv_rows(ref)
+    # git_commit is the checkout's state when each process first asked (cached per process): a
+    # subprocess started after an edit of the checkout reads "-dirty" where this process did not.
+    assert row_diffs(rows, csv_rows(ref), skip=("git_commit",)) == []
     # The journal now holds each episode exactly once, every line whole.
     body = journal.read_text().splitlines()
     parsed = [json.loads(x) for x in body]
