@@ -21,6 +21,13 @@ velocities); the errors of the reward are bounded by ``theta_bound`` there, and 
 observation is made finite. ``info`` holds ``t`` (s), ``tau`` (the commanded torque, N m), ``error``
 (rad), the reward's two terms ``reward_tracking`` = -|e|^2 and ``reward_torque`` = -torque_weight |a|^2
 and, at a divergence, ``status`` and ``message``.
+
+Rendering (:mod:`flexbench.envs.render`): ``render_mode="rgb_array"`` makes :meth:`~ElasticArmEnv.render`
+return the arm seen along the joints' axis as an RGB array (``height`` x ``width`` x 3, uint8), the
+reference pose ``theta_d`` as a translucent ghost, drawn offscreen (``MUJOCO_GL``: egl by default
+without a display); ``render_mode="human"`` shows MuJoCo's viewer window, updated at every step (a
+display is needed; an instance's ``metadata["render_modes"]`` lists ``"human"`` only where one exists).
+``metadata["render_fps"]`` is one frame per control period, 1/dt.
 """
 
 from __future__ import annotations
@@ -37,6 +44,7 @@ from ..disturbance import draw_disturbances
 from ..errors import ParameterError
 from ..harness import episode_streams, runtime_for
 from ..loading import load_suite
+from .render import FrameRenderer, HumanViewer, has_display
 from ..reference import sample_reference
 from ..scenario import Scenario
 from ..sim import Plant, Stepper
@@ -87,8 +95,11 @@ class ElasticArmEnv(gym.Env):
         Weight of ``|a|^2`` in the reward (>= 0).
     torque_scale : float or tuple of float, optional
         tau_max per motor (N m); default: the assumed arm's torque limit.
-    render_mode : None
-        No rendering (``flexbench view`` shows recordings of runs).
+    render_mode : {None, "rgb_array", "human"}
+        None: no frames; ``"rgb_array"``: :meth:`render` returns the arm's frame; ``"human"``: MuJoCo's
+        viewer window, updated at every step (needs a display). ``flexbench view`` shows recordings of runs.
+    width, height : int
+        Size of an ``rgb_array`` frame (pixels; at most the model's offscreen buffer, 640 x 480 by default).
 
     Attributes
     ----------
@@ -97,13 +108,16 @@ class ElasticArmEnv(gym.Env):
     scenario : Scenario
     """
 
-    metadata: dict[str, Any] = {"render_modes": []}
+    #: ``render_fps`` of the registered scenarios (1 ms control period); an instance has its own 1/dt.
+    metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 1000}
 
     def __init__(self, scenario: Scenario | None = None, *, suite: str | None = None,
                  scenario_name: str | None = None, model: str | None = None, torque_weight: float = 1e-3,
-                 torque_scale: float | tuple[float, ...] | None = None, render_mode: str | None = None) -> None:
-        if render_mode is not None:
-            raise ParameterError(f"render_mode = {render_mode!r}: this environment does not render (None)")
+                 torque_scale: float | tuple[float, ...] | None = None, render_mode: str | None = None,
+                 width: int = 480, height: int = 480) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ParameterError(f"render_mode = {render_mode!r}: must be None, "
+                                 + " or ".join(repr(m) for m in self.metadata["render_modes"]))
         if not (isinstance(torque_weight, (int, float)) and np.isfinite(torque_weight) and torque_weight >= 0):
             raise ParameterError(f"torque_weight = {torque_weight!r}: must be a number >= 0")
         s = resolve_scenario(scenario, suite, scenario_name, model)
@@ -123,8 +137,19 @@ class ElasticArmEnv(gym.Env):
         self.observer = Observer(self.plant.layout, self.n, self.dt)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.observer.size,), np.float64)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (self.n,), np.float32)
-        self.render_mode = None
+        fps = 1.0 / self.dt
+        # the modes this instance can draw (Gymnasium's checker tries each): "human" only with a display
+        modes = [m for m in self.metadata["render_modes"] if m != "human" or has_display()]
+        self.metadata = {**self.metadata, "render_modes": modes,
+                         "render_fps": round(fps) if abs(fps - round(fps)) < 1e-9 * fps else fps}
+        self.render_mode = render_mode
+        self._frames = (width, height)
+        self._renderer: FrameRenderer | None = None
+        self._viewer = HumanViewer() if render_mode == "human" else None   # no display: one line now
+        if render_mode == "rgb_array":
+            FrameRenderer.check_size(self.plant.model, width, height)
         self._theta = arm.theta_qpos
+        self._phi = arm.phi_qpos
         self._k = 0
         self._noise = self._W = self._P = None
         self._loop: Stepper | None = None
@@ -176,7 +201,33 @@ class ElasticArmEnv(gym.Env):
             self._noise = None
         else:
             obs = self._observe() if self._k < self.n_steps else self._final_observation()
+        if self._viewer is not None:
+            self.render()
         return obs, reward, terminated, truncated, info
+
+    def render(self):
+        """The arm now: an RGB array (height, width, 3) uint8 with ``render_mode="rgb_array"``; the viewer
+        window updated with ``"human"`` (returns None); None without a render mode."""
+        if self.render_mode == "human":
+            self._viewer.render(self.plant.model, self.plant.data)
+            return None
+        if self.render_mode != "rgb_array":
+            return None
+        if self._renderer is None:
+            self._renderer = FrameRenderer(self.plant.model, *self._frames, ghost_qpos=self._reference_pose)
+        return self._renderer.render(self.plant.data.qpos)
+
+    def _reference_pose(self, qpos: np.ndarray) -> None:
+        # the ghost: links and motors at theta_d of the current instant (springs unloaded)
+        theta_d = self.ref[min(self._k, self.n_steps), 0]
+        qpos[self._theta] = theta_d
+        qpos[self._phi] = theta_d
+
+    def close(self) -> None:
+        for r in (self._renderer, self._viewer):
+            if r is not None:
+                r.close()
+        self._renderer = self._viewer = None
 
     def _final_observation(self) -> np.ndarray:
         # after the last action: no noise sample is drawn for instant n_steps (the harness draws n_steps)
