@@ -19,7 +19,7 @@ from flexbench.metrics import METRICS, episode_metrics, torque_smoothness
 from flexbench.rundir import MANIFEST
 from flexbench.scores import (PERFORMANCE, SUCCESS, Scale, episode_performance, family_scores, performance_terms,
                               scenario_scale, standings, success)
-from flexbench.style import controller_color, hex_color
+from flexbench.style import controller_color, hex_color, text_color
 
 SCALE = Scale(displacement=1.0, torque_limit=50.0)
 
@@ -366,7 +366,7 @@ def test_charts_use_the_controller_colours(run_copy):
         assert patches[f"controller:{s.controller}:robustness"].get_width() == pytest.approx(s.robustness)
     heat_fig = families_figure(table, families)
     labels = heat_fig.figure.axes[0].get_xticklabels()
-    assert [lb.get_color() for lb in labels] == [controller_color(s.controller) for s in table]
+    assert [lb.get_color() for lb in labels] == [text_color(controller_color(s.controller)) for s in table]
     import matplotlib.pyplot as plt
 
     plt.close(drawn.figure)

@@ -33,7 +33,7 @@ from flexbench.report.labels import eigenvalues_from_json, format_eigenvalues
 from flexbench.results import iter_series, load_series
 from flexbench.runner import run_suite, write_scenario_recording
 from flexbench.loading import load_suite
-from flexbench.style import REFERENCE_COLOR, controller_color, hex_color
+from flexbench.style import REFERENCE_COLOR, controller_color, hex_color, text_color
 
 METRICS = ("rms_error", "max_error", "max_error_after_motion", "residual_oscillation", "rms_torque", "peak_torque",
            "rms_deflection", "compute_us_mean", "compute_us_p99", "realtime_margin")
@@ -155,7 +155,8 @@ def test_robustness_figures_one_and_two_axes(tmp_path):
     heat = next(d for d in drawn if d.name == "heatmap_x")
     assert "failed" not in [t.get_text() for t in heat.figure.axes[0].texts]
     assert "failed" in [t.get_text() for t in heat.figure.axes[1].texts]
-    assert to_rgb(heat.figure.axes[0].title.get_color()) == pytest.approx(controller_color("stochastic"))
+    # the title in the controller's colour, darkened where it would not read on white (WCAG 4.5)
+    assert to_rgb(heat.figure.axes[0].title.get_color()) == pytest.approx(text_color(controller_color("stochastic")))
     paths = save(curves, tmp_path)
     for d in drawn:
         plt.close(d.figure)

@@ -6,7 +6,7 @@ next to each other, atomically. matplotlib is imported on first use, not with th
 commands that draw nothing start fast.
 
 Conventions: sized for a two-column paper (text width 7 in, column width 3.4 in) at 8 pt; labels
-in mathtext with units; one colour per controller from :func:`flexbench.style.controller_color`
+in mathtext with units; one colour per controller from :func:`flexbench.style.controller_colors`
 (the Rerun view uses the same), the reference theta_d dashed in :data:`flexbench.style.REFERENCE_COLOR`;
 controllers overlaid on one axis, in the order of the suite; joints side by side. Each controller's
 line carries the gid ``controller:<name>`` (in the SVG too).
@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from ..results import atomic_write
-from ..style import JOINT_STYLES, REFERENCE_COLOR, controller_color
+from ..style import JOINT_STYLES, REFERENCE_COLOR, controller_color, controller_colors, ink_on, text_color
 from .aggregate import aggregate, axis_columns, base_scenario, controllers_in_order
 from .labels import FAILED, axis_label, axis_symbol, metric_label, plain
 
@@ -141,8 +141,8 @@ def _status(ep) -> str:
     return f" ({ep.status} at {ep.t_end:.2f} s)"
 
 
-def _controller_line(ax, ep, x, y, **kw):
-    c = controller_color(ep.controller)
+def _controller_line(ax, ep, x, y, colors: dict, **kw):
+    c = colors[ep.controller]
     # The largest excursions at the back, so that lines of small ones stay visible on top of them.
     peak = float(np.nanmax(np.abs(y))) if len(y) else 0.0
     zorder = 2.0 + 1.0 / (1.0 + peak) if np.isfinite(peak) else 2.0
@@ -194,6 +194,7 @@ def tracking_figure(episodes: Sequence, name: str, what: str = "") -> Drawn:
     n = drawn[0].theta.shape[1] if drawn else 1
     peaks = [float(np.abs(ep.e).max()) for ep in drawn]
     log = _spread(peaks) > _LOG_SPREAD
+    colors = controller_colors(ep.controller for ep in episodes)
     with _style() as plt:
         fig, axes = plt.subplots(2, n, figsize=(COLUMN_WIDTH if n == 1 else TEXT_WIDTH, 3.9), sharex=True,
                                  squeeze=False)
@@ -209,12 +210,12 @@ def tracking_figure(episodes: Sequence, name: str, what: str = "") -> Drawn:
             for ep in episodes:
                 if not len(ep.t):
                     if i == 0:
-                        handles.append(_proxy(color=controller_color(ep.controller)))
+                        handles.append(_proxy(color=colors[ep.controller]))
                         labels.append(ep.controller + _status(ep))
                     continue
-                line = _controller_line(ax, ep, ep.t, ep.theta[:, i])
+                line = _controller_line(ax, ep, ep.t, ep.theta[:, i], colors)
                 e = ep.e[:, i]
-                _controller_line(ax_e, ep, ep.t, np.abs(e) if log else e, lw=0.9)
+                _controller_line(ax_e, ep, ep.t, np.abs(e) if log else e, colors, lw=0.9)
                 if i == 0:
                     handles.append(line)
                     labels.append(ep.controller + _status(ep))
@@ -242,8 +243,39 @@ def tracking_figure(episodes: Sequence, name: str, what: str = "") -> Drawn:
     return Drawn(name, fig, caption)
 
 
+#: A controller whose peak is below 1/_ZOOM of a panel's largest is drawn again in a zoomed panel beneath it.
+_ZOOM = 5.0
+
+
+def _peak(y) -> float:
+    y = np.abs(np.asarray(y, dtype=float))
+    y = y[np.isfinite(y)]
+    return float(y.max()) if y.size else 0.0
+
+
+def zoomed(episodes: Sequence, series) -> list:
+    """The episodes that a panel of ``series(ep)`` hides at its full scale: those whose peak is below
+    1/5 of the largest peak (empty when none dominates)."""
+    peaks = [_peak(series(ep)) for ep in episodes]
+    top = max(peaks, default=0.0)
+    small = [ep for ep, p in zip(episodes, peaks) if p < top / _ZOOM]
+    return small if small and len(small) < len(episodes) else []
+
+
+def _zoom_note(ax, names: Sequence[str], width_in: float) -> None:
+    import textwrap
+
+    # above the panel (covers no line), wrapped to its width (~18 characters of 6.5 pt per inch)
+    text = textwrap.fill("zoom: " + ", ".join(names), max(20, int(18 * width_in)), break_on_hyphens=False)
+    ax.set_title(text, loc="left", fontsize=6.5, color="0.25", pad=2.0)
+
+
 def torque_figure(episodes: Sequence, name: str, limits: np.ndarray | None, what: str = "") -> Drawn:
     """Applied motor torque (top) with the torque limit, and spring deflection phi - theta (bottom).
+
+    When some controllers dominate a quantity (the others' peaks below a fifth of theirs, e.g. one
+    that saturates), a zoomed panel beneath it repeats the others on their own scale (gid
+    ``zoom:tau`` / ``zoom:deflection``), so that none is hidden.
 
     Parameters
     ----------
@@ -256,18 +288,37 @@ def torque_figure(episodes: Sequence, name: str, limits: np.ndarray | None, what
     """
     drawn = [ep for ep in episodes if len(ep.t)]
     n = drawn[0].theta.shape[1] if drawn else 1
+    small_tau = zoomed(drawn, lambda ep: ep.tau)
+    small_def = zoomed(drawn, lambda ep: ep.phi - ep.theta)
+    colors = controller_colors(ep.controller for ep in drawn)
+    rows = ["tau"] + (["zoom:tau"] if small_tau else []) + ["deflection"] + (["zoom:deflection"] if small_def else [])
     with _style() as plt:
-        fig, axes = plt.subplots(2, n, figsize=(COLUMN_WIDTH if n == 1 else TEXT_WIDTH, 3.9), sharex=True,
-                                 squeeze=False)
+        fig = plt.figure(figsize=(COLUMN_WIDTH if n == 1 else TEXT_WIDTH, 3.9 + 1.5 * (len(rows) - 2)))
+        grid = fig.add_gridspec(len(rows), n)
+        # the two full-scale panels first (figure.axes[0], [1] per joint), the zooms after them
+        axes: dict[tuple[str, int], Any] = {}
+        first = None
+        for kinds in (("tau", "deflection"), ("zoom:tau", "zoom:deflection")):
+            for i in range(n):
+                for kind in kinds:
+                    if kind in rows:
+                        ax = fig.add_subplot(grid[rows.index(kind), i], sharex=first)
+                        ax.set_gid(kind)
+                        first = first or ax
+                        axes[kind, i] = ax
         handles, labels = [], []
         for i in range(n):
-            ax, ax_d = axes[0, i], axes[1, i]
+            ax, ax_d = axes["tau", i], axes["deflection", i]
             for ep in drawn:
-                line = _controller_line(ax, ep, ep.t, ep.tau[:, i], lw=0.9)
-                _controller_line(ax_d, ep, ep.t, ep.phi[:, i] - ep.theta[:, i], lw=0.9)
+                line = _controller_line(ax, ep, ep.t, ep.tau[:, i], colors, lw=0.9)
+                _controller_line(ax_d, ep, ep.t, ep.phi[:, i] - ep.theta[:, i], colors, lw=0.9)
                 if i == 0:
                     handles.append(line)
                     labels.append(ep.controller + _status(ep))
+            for ep in small_tau:
+                _controller_line(axes["zoom:tau", i], ep, ep.t, ep.tau[:, i], colors, lw=0.9)
+            for ep in small_def:
+                _controller_line(axes["zoom:deflection", i], ep, ep.t, ep.phi[:, i] - ep.theta[:, i], colors, lw=0.9)
             if limits is not None and math.isfinite(limits[i]):
                 for sign in (1, -1):
                     lim = ax.axhline(sign * limits[i], color="k", ls=":", lw=0.9, gid="torque-limit")
@@ -277,18 +328,30 @@ def torque_figure(episodes: Sequence, name: str, limits: np.ndarray | None, what
                     handles.append(lim)
                     labels.append("torque limit")
             tau, phi, th = _joint(TAU, i, n), _joint(PHI, i, n), _joint(THETA, i, n)
-            ax.set_ylabel(f"${tau}$ (N m)")
-            ax_d.set_ylabel(f"${phi} - {th}$ (rad)")
-            ax_d.set_xlabel("$t$ (s)")
+            for kind, label in (("tau", f"${tau}$ (N m)"), ("deflection", f"${phi} - {th}$ (rad)")):
+                axes[kind, i].set_ylabel(label)
+                if (f"zoom:{kind}", i) in axes:
+                    z = axes[f"zoom:{kind}", i]
+                    z.set_ylabel(label)
+                    _zoom_note(z, [ep.controller for ep in (small_tau if kind == "tau" else small_def)],
+                               fig.get_figwidth() / n)
+            for (kind, j), a in axes.items():
+                if j == i:
+                    _motion_end(a, drawn)
+                    if rows.index(kind) == len(rows) - 1:
+                        a.set_xlabel("$t$ (s)")
+                    else:
+                        a.tick_params(labelbottom=False)
             if n > 1:
                 ax.set_title(f"joint {i + 1}")
-            for a in (ax, ax_d):
-                _motion_end(a, drawn)
         _legend_above(fig, handles, labels)
     lim_text = ("the dotted lines are the torque limit, where the actuators saturate" if limits is not None
                 else "the torque limit is unknown (the model could not be read)")
+    zoom_text = ("; a panel marked zoom repeats, on its own scale, the controllers that the panel above it "
+                 "hides (their peak below a fifth of the largest)" if small_tau or small_def else "")
     caption = ("Applied motor torque τ (after delay and saturation), top, and spring deflection φ − θ "
-               "(the spring torque is (φ − θ)/ε), bottom" + (f", {what}" if what else "") + f"; {lim_text}.")
+               "(the spring torque is (φ − θ)/ε), bottom" + (f", {what}" if what else "") + f"; {lim_text}"
+               + zoom_text + ".")
     return Drawn(name, fig, caption)
 
 
@@ -355,6 +418,7 @@ def iter_robustness_figures(rows: Sequence[dict], judge=None, upper=None) -> Ite
     for base, rs, axes, aggs in _sweep(rows):
         judged = _failed_fractions(rs, judge) if judge is not None else None
         ctrls = controllers_in_order(rs)
+        colors = controller_colors(ctrls)
         for axis in axes:
             others = [a for a in axes if a != axis]
             combos = sorted({tuple(v[o] for o in others) for _, v in aggs})
@@ -365,7 +429,7 @@ def iter_robustness_figures(rows: Sequence[dict], judge=None, upper=None) -> Ite
                 fig, grid = plt.subplots(2, 4, figsize=(TEXT_WIDTH, 4.4))
                 for ax, m in zip(grid.flat, _CURVE_METRICS):
                     for c in ctrls:
-                        color = controller_color(c)
+                        color = colors[c]
                         for k, combo in enumerate(combos):
                             pts = sorted((v[axis], a) for a, v in aggs if a["controller"] == c
                                          and tuple(v[o] for o in others) == combo)
@@ -407,7 +471,7 @@ def iter_robustness_figures(rows: Sequence[dict], judge=None, upper=None) -> Ite
                     ax.set_title(metric_label(m, short=True))
                 legend_ax = grid.flat[-1]
                 legend_ax.axis("off")
-                handles = [_proxy(color=controller_color(c), lw=1.5) for c in ctrls]
+                handles = [_proxy(color=colors[c], lw=1.5) for c in ctrls]
                 labels = list(ctrls)
                 if len(combos) > 1:
                     for k, combo in enumerate(combos):
@@ -452,7 +516,7 @@ def heatmap_figure(base: str, rows: Sequence[dict], axes: Sequence[str], aggs) -
 
         cmap = plt.get_cmap("viridis").with_extremes(bad="0.85")
         norm = LogNorm(lo, hi)
-        mid = math.sqrt(lo * hi)
+        colors = controller_colors(ctrls)
         im = None
         for k, ax in enumerate(grid.flat):
             if k >= len(ctrls):
@@ -461,13 +525,13 @@ def heatmap_figure(base: str, rows: Sequence[dict], axes: Sequence[str], aggs) -
             c = ctrls[k]
             im = ax.imshow(np.ma.masked_invalid(Z[c]), origin="lower", aspect="auto", cmap=cmap, norm=norm)
             for (iy, ix), val in np.ndenumerate(Z[c]):
-                light = not np.isfinite(val) or val > mid      # dark text on the light end of viridis
+                cell = cmap(norm(val)) if np.isfinite(val) else cmap.get_bad()
                 ax.text(ix, iy, f"{val:.2g}" if np.isfinite(val) else "failed", ha="center", va="center",
-                        fontsize=6, color="k" if light else "w")
+                        fontsize=6, color=ink_on(cell))           # black or white, by the cell's luminance
             ax.set_xticks(range(len(v1)), [f"{v:g}" for v in v1])
             ax.set_yticks(range(len(v2)), [f"{v:g}" for v in v2])
             ax.grid(False)
-            ax.set_title(c, color=controller_color(c), fontweight="bold")
+            ax.set_title(c, color=text_color(colors[c]), fontweight="bold")
             if k % cols == 0:
                 ax.set_ylabel(axis_label(ax2))
             if k // cols == nrows - 1 or k + cols >= len(ctrls):
@@ -622,10 +686,11 @@ def convergence_figure(values: dict[str, Sequence[float]], trials: int, name: st
     finite = [float(x) for b in best.values() for x in b if np.isfinite(x) and x > 0]
     log = _spread(finite) > _LOG_SPREAD if finite else False
     many = len(best) > 4          # then the legend goes beside the axes, where it hides no line
+    colors = controller_colors(best)
     with _style() as plt:
         fig, ax = plt.subplots(figsize=(TEXT_WIDTH if many else COLUMN_WIDTH, 2.4 if not many else 3.0))
         for c, b in best.items():
-            line, = ax.step(np.arange(1, len(b) + 1), b, where="post", color=controller_color(c), label=c)
+            line, = ax.step(np.arange(1, len(b) + 1), b, where="post", color=colors[c], label=c)
             line.set_gid(f"controller:{c}")
         if log:
             ax.set_yscale("log")

@@ -3,7 +3,7 @@ success rates (a heat map).
 
 Drawn with the conventions of :mod:`flexbench.report.figures` (its style, sizes and :func:`save`;
 matplotlib imported on first use, not with the module): controllers in the leaderboard's order,
-each in its :func:`flexbench.style.controller_color`, its artists with the gid
+each in its :func:`flexbench.style.controller_colors` colour (labels in :func:`~flexbench.style.text_color`), its artists with the gid
 ``controller:<name>...`` (in the SVG too).
 """
 
@@ -15,7 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..scores import Standing
-from ..style import controller_color
+from ..style import controller_colors, ink_on, text_color
 from .figures import TEXT_WIDTH, Drawn, _style
 
 __all__ = ["scores_figure", "families_figure", "failures_figure", "SCORES_NAME", "FAMILIES_NAME", "FAILURES_NAME"]
@@ -32,8 +32,9 @@ def scores_figure(table: Sequence[Standing], families: Sequence[str], intervals=
         fig, ax = plt.subplots(figsize=(TEXT_WIDTH, 0.9 + 0.34 * n))
         y = np.arange(n)[::-1].astype(float)       # rank 1 at the top
         h = 0.38
+        colors = controller_colors(s.controller for s in table)
         for yi, s in zip(y, table):
-            c = controller_color(s.controller)
+            c = colors[s.controller]
             ax.barh(yi + h / 2, s.robustness, h, color=c, edgecolor=c, lw=0.6, gid=f"controller:{s.controller}:robustness")
             ax.barh(yi - h / 2, s.performance, h, color=(*c, 0.35), edgecolor=c, lw=0.6, hatch="////",
                     gid=f"controller:{s.controller}:performance")
@@ -48,7 +49,7 @@ def scores_figure(table: Sequence[Standing], families: Sequence[str], intervals=
                 ax.text(right + 0.01, yi + off, f"{v:.3f}", va="center", ha="left", fontsize=6)
         ax.set_yticks(y, [f"{s.rank}. {s.controller}" for s in table])
         for label, s in zip(ax.get_yticklabels(), table):
-            label.set_color(controller_color(s.controller))
+            label.set_color(text_color(colors[s.controller]))
             label.set_fontweight("bold")
         ax.set_xlim(0, 1.08)
         ax.set_xticks(np.linspace(0, 1, 6))
@@ -75,13 +76,14 @@ def failures_figure(table: Sequence[Standing], fails, causes: Sequence[str]) -> 
         fig, ax = plt.subplots(figsize=(TEXT_WIDTH, 0.9 + 0.42 * n))
         y = np.arange(n)[::-1].astype(float)
         h = 0.8 / k
+        colors = controller_colors(s.controller for s in table)
         shades = [str(g) for g in np.linspace(0.15, 0.75, k)]
         for j, cause in enumerate(causes):
             vals = [fails.get(s.controller, {}).get(cause, 0) for s in table]
             ax.barh(y + 0.4 - h * (j + 0.5), vals, h, color=shades[j], label=cause, gid=f"cause:{cause}")
         ax.set_yticks(y, [f"{s.rank}. {s.controller}" for s in table])
         for label, s in zip(ax.get_yticklabels(), table):
-            label.set_color(controller_color(s.controller))
+            label.set_color(text_color(colors[s.controller]))
             label.set_fontweight("bold")
         ax.set_xlabel("failed episodes")
         ax.grid(axis="y", visible=False)
@@ -110,20 +112,22 @@ def families_figure(table: Sequence[Standing], families: Sequence[str]) -> Drawn
         cmap = plt.get_cmap("viridis").with_extremes(bad="0.85")
         im = ax.imshow(np.ma.masked_invalid(Z), cmap=cmap, vmin=0.0, vmax=100.0, aspect="auto",
                        extent=(-0.5, nc - 0.5, nf - 0.5, -0.5))
+        colors = controller_colors(ctrls)
         for (i, j), v in np.ndenumerate(Z):
+            cell = cmap(v / 100.0) if math.isfinite(v) else cmap.get_bad()
             ax.text(j, i, "—" if not math.isfinite(v) else f"{v:.0f}", ha="center", va="center", fontsize=6.5,
-                    color="k" if not math.isfinite(v) or v > 55 else "w")
+                    color=ink_on(cell))                       # black or white, by the cell's luminance
         # A strip of each controller's colour above its column: the colour key of the other figures.
         from matplotlib.patches import Rectangle
 
         for j, c in enumerate(ctrls):
-            ax.add_patch(Rectangle((j - 0.5, -0.5 - 0.42), 1.0, 0.32, facecolor=controller_color(c), edgecolor="white",
+            ax.add_patch(Rectangle((j - 0.5, -0.5 - 0.42), 1.0, 0.32, facecolor=colors[c], edgecolor="white",
                                    lw=0.8, clip_on=False, gid=f"controller:{c}"))
         ax.set_ylim(nf - 0.5, -0.95)
         ax.set_xticks(range(nc), [f"{s.rank}. {s.controller}" for s in table], rotation=35, ha="right",
                       rotation_mode="anchor")
         for label, c in zip(ax.get_xticklabels(), ctrls):
-            label.set_color(controller_color(c))
+            label.set_color(text_color(colors[c]))
             label.set_fontweight("bold")
         ax.set_yticks(range(nf), list(families))
         ax.set_ylabel("perturbation family")
