@@ -164,6 +164,8 @@ def _parser() -> argparse.ArgumentParser:
     i.add_argument("--out", type=_directory, default="results/identify", help="output directory (default: results/identify)")
     rp = sub.add_parser("report", help="regenerate report.md and figures of a run directory from its results")
     rp.add_argument("dir")
+    rp.add_argument("--html", action="store_true",
+                    help="also write the static results site of DIR into DIR/site (as `flexbench site DIR`; docs/site.md)")
     lb = sub.add_parser("leaderboard", help="robustness and performance score per controller of a finished run: "
                                              "leaderboard.md, leaderboard.csv and two figures (docs/leaderboard.md)")
     lb.add_argument("dir", nargs="+", help="a finished run directory whose scenarios have a family (e.g. "
@@ -174,6 +176,9 @@ def _parser() -> argparse.ArgumentParser:
     lb.add_argument("--across", metavar="OUT", default="results/leaderboard-arms",
                     help="with several run directories: where the ranking across them is written (default "
                          "results/leaderboard-arms)")
+    lb.add_argument("--html", action="store_true",
+                    help="also write the static results site of each DIR (its board, with --join's controllers) into "
+                         "DIR/site (as `flexbench site DIR`; docs/site.md)")
     ds = sub.add_parser("datasheet", help="frequency-domain datasheet of each controller's loop at poses along the move: "
                                           "datasheet.md, datasheet.csv, Bode figures (docs/datasheet.md)")
     ds.add_argument("suite", metavar="SUITE_OR_DIR", help="built-in suite name, suite .toml, or a finished run directory")
@@ -540,11 +545,32 @@ def _cmd_report(args) -> int:
     from .rundir import RunDir
 
     with RunDir(Path(args.dir), "run", "update", option=args.dir) as rundir:
+        if args.html:
+            _site_free(rundir)
         with rundir.track("figures", "identification"):
             path = write_report(rundir.path)
         rundir.record([path])
-    print(f"wrote {path}")
+        site = _site_inside(rundir) if args.html else None
+    print(f"wrote {path}" + (f"; the site: open {site}" if site else ""))
     return 0
+
+
+def _site_free(rundir) -> None:
+    """Refuse (before anything is written) a file in the run's ``site/`` that flexbench did not write."""
+    out = rundir.path / "site"
+    if out.is_dir():
+        rundir.check_free(p.relative_to(rundir.path) for p in sorted(out.rglob("*")) if not p.is_dir())
+
+
+def _site_inside(rundir, join=()) -> Path:
+    """Write the static site of a run directory into its ``site/`` (the pages of `flexbench site`) and
+    record its files in the run's manifest; returns its index.html."""
+    from .site import build_site, read_sources
+
+    _site_free(rundir)
+    paths = build_site(read_sources([rundir.path], join), rundir.path / "site")
+    rundir.record(paths)
+    return rundir.path / "site" / "index.html"
 
 
 def _cmd_leaderboard(args) -> int:
@@ -558,11 +584,14 @@ def _cmd_leaderboard(args) -> int:
         across_arms([Path(d) for d in args.dir])          # refuse before anything is written
     for d in args.dir:
         with RunDir(Path(d), "run", "update", option=d) as rundir:
+            if args.html:
+                _site_free(rundir)
             with rundir.track("figures"):
                 paths = write_leaderboard(rundir.path, echo=print, join=[Path(j) for j in args.join])
             rundir.record(paths)
+            site = _site_inside(rundir, [Path(j) for j in args.join]) if args.html else None
         print(f"wrote {paths[0]}, {paths[1]} and " + ", ".join(str(p) for p in paths[2:] if p.suffix == ".png")
-              + " (and .svg, .pdf)")
+              + " (and .svg, .pdf)" + (f"; the site: open {site}" if site else ""))
     if len(args.dir) > 1:
         paths = write_across([Path(d) for d in args.dir], Path(args.across))
         print(Path(paths[0]).read_text().split("\n\n", 2)[-1].strip())

@@ -131,3 +131,77 @@ def test_screenshot(site, browser, tmp_path):
     png = tmp_path / "index.png"
     browser.save_screenshot(str(png))
     assert png.stat().st_size > 10_000
+
+
+def _local_refs(page: Path) -> list[str]:
+    """Every href and src of a page (links, images), as written."""
+    from html.parser import HTMLParser
+
+    refs: list[str] = []
+
+    class Refs(HTMLParser):
+        def handle_starttag(self, tag, attrs):
+            refs.extend(v for k, v in attrs if k in ("href", "src") and v)
+
+    Refs().feed(page.read_text(encoding="utf-8"))
+    return refs
+
+
+def _assert_links_resolve(site: Path) -> int:
+    """Every link and image of every page is a file inside ``site``; returns how many were checked."""
+    n = 0
+    for page in site.rglob("*.html"):
+        for ref in _local_refs(page):
+            if urlparse(ref).scheme == "data":                     # inline (the empty favicon)
+                continue
+            assert urlparse(ref).scheme == "", (page, ref)          # nothing fetched
+            target = (page.parent / unquote(ref.split("#")[0])).resolve()
+            assert target.is_file() and site.resolve() in target.parents, (page, ref)
+            n += 1
+    return n
+
+
+@pytest.fixture
+def run_copy(site, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(site.parent / "run", run)
+    return run
+
+
+def test_report_and_leaderboard_html_write_the_site_into_the_run(run_copy, tmp_path, capsys):
+    import json
+
+    assert main(["report", str(run_copy), "--html"]) == 0
+    assert f"the site: open {run_copy / 'site' / 'index.html'}" in capsys.readouterr().out
+    site = run_copy / "site"
+    for rel in ("index.html", "controllers.html", "scenarios.html", "controller/pd-gravity.html",
+                "controller/composite.html", "scenario/nominal.html"):
+        assert (site / rel).is_file(), rel
+    assert _assert_links_resolve(site) > 20
+    # the pages of `flexbench site DIR`, not a copy of its code: the same files, the same index
+    assert main(["site", str(run_copy), "--out", str(tmp_path / "alone")]) == 0
+    alone = tmp_path / "alone"
+    rel = sorted(p.relative_to(site).as_posix() for p in site.rglob("*") if p.is_file())
+    assert rel == sorted(p.relative_to(alone).as_posix() for p in alone.rglob("*")
+                         if p.is_file() and not p.name.startswith(".flexbench"))
+    assert (site / "index.html").read_bytes() == (alone / "index.html").read_bytes()
+    manifest = json.loads((run_copy / ".flexbench-run.json").read_text())["files"]
+    assert {f"site/{r}" for r in rel} <= set(manifest)           # the next run may delete them
+    # leaderboard --html: the board's figures on the index, every link still resolves
+    assert main(["leaderboard", str(run_copy), "--html"]) == 0
+    assert "the site: open" in capsys.readouterr().out
+    index = (site / "index.html").read_text()
+    assert 'id="leaderboard"' in index and "leaderboard_scores.png" in index
+    assert _assert_links_resolve(site) > 20
+
+
+def test_html_refuses_a_users_file_in_the_site_folder(run_copy, capsys):
+    (run_copy / "site").mkdir()
+    (run_copy / "site" / "notes.txt").write_text("mine")
+    before = {p: p.stat().st_mtime_ns for p in run_copy.rglob("*") if p.is_file()}
+    for cmd in ("report", "leaderboard"):
+        assert main([cmd, str(run_copy), "--html"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "site/notes.txt is not a file flexbench wrote there" in err[0]
+    # refused before anything was written: not the report, not the board, not a page
+    assert {p: p.stat().st_mtime_ns for p in run_copy.rglob("*") if p.is_file()} == before

@@ -74,9 +74,9 @@ def _figures(path: Path) -> list[Path]:
     return sorted((path / "figures").glob("*.png")) if (path / "figures").is_dir() else []
 
 
-def _standings(path: Path) -> Standings | None:
+def _standings(path: Path, join=()) -> Standings | None:
     try:
-        meta, table, families, scales, rows = leaderboard_of(path)
+        meta, table, families, scales, rows = leaderboard_of(path, join)
     except FlexbenchError:
         return None                     # not a leaderboard run: the site shows its aggregates only
     rob, perf = {}, {}
@@ -95,9 +95,12 @@ def _standings(path: Path) -> Standings | None:
     return Standings(table, families, rob, perf)
 
 
-def _run(path: Path) -> RunSource:
-    meta, rows = read_rows(path)
-    return RunSource(path, meta, rows, aggregate(rows), _standings(path), _figures(path))
+def _run(path: Path, join=()) -> RunSource:
+    if join:                            # the joined board's controllers and rows (flexbench leaderboard --join)
+        meta, _, _, _, rows = leaderboard_of(path, join)
+    else:
+        meta, rows = read_rows(path)
+    return RunSource(path, meta, rows, aggregate(rows), _standings(path, join), _figures(path))
 
 
 def _datasheet(path: Path) -> DatasheetSource:
@@ -113,12 +116,13 @@ def _datasheet(path: Path) -> DatasheetSource:
     return DatasheetSource(path, rows, _figures(path))
 
 
-def read_sources(dirs: list[Path]) -> tuple[list[RunSource], list[DatasheetSource]]:
-    """The run and datasheet directories among ``dirs`` (each must be one or the other)."""
+def read_sources(dirs: list[Path], join=()) -> tuple[list[RunSource], list[DatasheetSource]]:
+    """The run and datasheet directories among ``dirs`` (each must be one or the other); ``join``: finished
+    runs whose controllers join each run's leaderboard (as ``flexbench leaderboard --join``)."""
     runs, sheets = [], []
     for d in dirs:
         if (d / "results.json").is_file():
-            runs.append(_run(d))
+            runs.append(_run(d, join))
         elif (d / "datasheet.csv").is_file():
             sheets.append(_datasheet(d))
         else:
