@@ -54,7 +54,7 @@ from ._data import data_dir
 from .errors import ModelError
 
 __all__ = ["SPEC_KEYS", "LOOP_KEYS", "SENSOR_KEYS", "DRIVE_KEYS", "CURVE_KEYS", "curve_params", "SIGNED_KEYS", "PRESLIDING", "COULOMB_VELOCITY", "apply_drive", "presets",
-           "preset", "spring_torque", "spring_deflection"]
+           "preset", "spring_torque", "spring_slope", "spring_deflection", "hysteresis_act"]
 
 #: Keys of the effects MuJoCo integrates (applied to the MjSpec here).
 SPEC_KEYS = ("backlash", "stiffness_k2", "stiffness_t1", "stiffness_k3", "stiffness_t2", "stiffness_cubic",
@@ -195,6 +195,13 @@ def _series(spec: mujoco.MjSpec, j: int, jg: float, kb: float, where: str) -> No
     box.wrap_joint(f"gear{j}", -1.0)
 
 
+def hysteresis_act(model: mujoco.MjModel, n: int) -> np.ndarray:
+    """Where each joint's Dahl element (``hysteresis{i}``) keeps its state z (rad) in ``act``, -1 for a
+    joint without one, shape (n,); the torque it transmits to the link is ``sigma0 z`` (N m)."""
+    ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"hysteresis{i + 1}") for i in range(n)]
+    return np.array([model.actuator_actadr[a] if a >= 0 else -1 for a in ids], dtype=int)
+
+
 def _parallel(spec: mujoco.MjSpec, name: str, j: int, k: float, band: float) -> None:
     tendon = spec.add_tendon(name=name, stiffness=[k, 0, 0], springlength=[-band, band])
     tendon.wrap_joint(f"rotor{j}", 1.0)
@@ -327,14 +334,34 @@ def spring_torque(delta: np.ndarray, k1: np.ndarray, params: Mapping[str, np.nda
     dead band, as MuJoCo's polynomial tendon stiffness has it) (N m). ``params[key]`` is an
     array over joints (0 = off)."""
     delta = np.asarray(delta, dtype=float)
-    half = 0.5 * params["backlash"]
+    half, d1, d2, k2, k3 = _breaks(k1, params)
     out = k1 * _outside(delta, half)
-    k2, k3 = params["stiffness_k2"], params["stiffness_k3"]
-    d1 = half + np.divide(params["stiffness_t1"], k1)
-    d2 = d1 + np.divide(params["stiffness_t2"] - params["stiffness_t1"], np.where(k2 > 0, k2, 1.0))
     out = out + np.where(k2 > 0, (k2 - k1) * _outside(delta, d1), 0.0)
     out = out + np.where(k3 > 0, (k3 - k2) * _outside(delta, d2), 0.0)
     return out + params["stiffness_cubic"] * _outside(delta, half)**3
+
+
+def spring_slope(delta: np.ndarray, k1: np.ndarray, params: Mapping[str, np.ndarray]) -> np.ndarray:
+    """The slope ``d tau_s / d delta`` (N m/rad) of :func:`spring_torque` at the deflection ``delta``
+    (rad), elementwise over joints: 0 inside the dead band, k1, k2 or k3 beyond it plus the cubic
+    term's ``3 c x^2`` (at a kink, the inner side's slope)."""
+    delta = np.asarray(delta, dtype=float)
+    half, d1, d2, k2, k3 = _breaks(k1, params)
+    size = np.abs(delta)
+    out = np.where(size > half, k1, 0.0)
+    out = out + np.where((k2 > 0) & (size > d1), k2 - k1, 0.0)
+    out = out + np.where((k3 > 0) & (size > d2), k3 - k2, 0.0)
+    return out + 3.0 * params["stiffness_cubic"] * _outside(delta, half)**2
+
+
+def _breaks(k1: np.ndarray, params: Mapping[str, np.ndarray]):
+    """The curve's kinks (rad): the dead band's half width, the deflections where the torque reaches
+    t1 and t2; and k2, k3."""
+    half = 0.5 * params["backlash"]
+    k2, k3 = params["stiffness_k2"], params["stiffness_k3"]
+    d1 = half + np.divide(params["stiffness_t1"], k1)
+    d2 = d1 + np.divide(params["stiffness_t2"] - params["stiffness_t1"], np.where(k2 > 0, k2, 1.0))
+    return half, d1, d2, k2, k3
 
 
 def _outside(delta: np.ndarray, half: np.ndarray) -> np.ndarray:

@@ -95,17 +95,19 @@ class PlantRun:
 
 def record(plant: Plant, status: str, message: str, k_end: int, times: np.ndarray, Xf: np.ndarray,
            Uf: np.ndarray, noise: np.ndarray, torque_noise: np.ndarray | None, ACT: np.ndarray | None, T: np.ndarray,
-           TEL: np.ndarray | None) -> PlantRun:
+           TEL: np.ndarray | None, Zf: np.ndarray | None = None) -> PlantRun:
     """The :class:`PlantRun` of one episode's loop (every loop of this module).
 
     ``Xf`` (N + 1 + d_m, nq + nv): the states with the d_m leading copies of the initial one;
     ``Uf`` (N + d_a, n): the commands after d_a rows of the hold torque; ``ACT`` (N, n) the
-    actuators' state or None; ``T`` (N,) int64 wall times (ns); ``TEL`` (N, n_tel) or None; only
-    the first ``k_end`` instants are kept.
+    actuators' state or None; ``T`` (N,) int64 wall times (ns); ``TEL`` (N, n_tel) or None; ``Zf``
+    the torque sensor's Dahl states beside ``Xf`` (:class:`LoopArrays`) or None; only the first
+    ``k_end`` instants are kept.
     """
     nq, N, dm, da = plant.model.nq, len(times), plant.measurement_delay, plant.delay
     X, U = Xf[dm:], Uf[da:]
-    y = plant.sensors.sense(Xf[:k_end], noise[:k_end])            # what the sensors read at each instant
+    y = plant.sensors.sense(Xf[:k_end], noise[:k_end],            # what the sensors read at each instant
+                            None if Zf is None else Zf[:k_end])
     applied = plant.applied(Uf[:k_end], None if torque_noise is None else torque_noise[:k_end],
                             None if ACT is None else ACT[:k_end])
     t_end = float(times[k_end - 1] + plant.dt) if k_end else 0.0
@@ -136,11 +138,15 @@ class LoopArrays:
     TEL : ndarray or None, shape (N, [B,] n_tel)
     ACT : ndarray or None, shape (N, [B,] n)
         The lagging actuators' state at each instant (the applied torque), when the motors lag.
+    Zf, Z : ndarray or None, shape (N + 1 + d_m, [B,] n)
+        The Dahl states the torque sensor reads (``act[z_index]``, from ``z0`` at the start), laid
+        out as ``Xf`` and ``X``, when :attr:`Sensors.dahl_act <flexbench.sim.sensors.Sensors.dahl_act>`
+        is not None.
     hold : ndarray, shape ([B,] n)
     """
 
     def __init__(self, plant: Plant, N: int, x0: np.ndarray, hold: np.ndarray, n_tel: int | None,
-                 batch: int | None = None) -> None:
+                 batch: int | None = None, z0: np.ndarray | None = None) -> None:
         b = () if batch is None else (batch,)
         m, n, dm, da = plant.model, plant.n, plant.measurement_delay, plant.delay
         self.Xf = np.empty((N + 1 + dm, *b, m.nq + m.nv))
@@ -152,6 +158,10 @@ class LoopArrays:
         self.T = np.zeros((N, *b), dtype=np.int64)
         self.TEL = None if n_tel is None else np.zeros((N, *b, n_tel))
         self.ACT = None if plant.lag_actuators is None else np.zeros((N, *b, n))
+        self.Zf = None if z0 is None else np.empty((N + 1 + dm, *b, n))
+        if z0 is not None:
+            self.Zf[:dm + 1] = z0
+        self.Z = None if z0 is None else self.Zf[dm:]
         self.hold = hold
 
 
@@ -180,9 +190,10 @@ def run_loop(plant: Plant, policy, times: np.ndarray, ref: np.ndarray, noise: np
     n, nq, nv = plant.n, m.nq, m.nv
     N = len(times)
     dm, da = plant.measurement_delay, plant.delay
+    zi = plant.sensors.dahl_act
     a = LoopArrays(plant, N, np.concatenate((d.qpos, d.qvel)), plant.hold_torque,
-                   None if telemetry is None else telemetry.size)
-    Xf, X, Uf, U, T, TEL, ACT = a.Xf, a.X, a.Uf, a.U, a.T, a.TEL, a.ACT
+                   None if telemetry is None else telemetry.size, z0=None if zi is None else d.act[zi])
+    Xf, X, Uf, U, T, TEL, ACT, Zf, Z = a.Xf, a.X, a.Uf, a.U, a.T, a.TEL, a.ACT, a.Zf, a.Z
     qpos, qvel, ctrl, act = d.qpos, d.qvel, d.ctrl, d.act
     shape, n_sub = (n,), plant.n_sub
     iy, read = plant.sensors.row_reader()
@@ -218,7 +229,9 @@ def run_loop(plant: Plant, policy, times: np.ndarray, ref: np.ndarray, noise: np
                     xv[...] = qvel
                     raw = xs if read is None else read(xs)      # the state the sensors read
                     if ro is not None:          # a real joint's sensors: nonlinear readings, low-pass
-                        raw = lp = ro.lowpass(lp, ro.correct(xs, raw))
+                        if Zf is not None:
+                            Z[k] = act[zi]
+                        raw = lp = ro.lowpass(lp, ro.correct(xs, raw, None if Zf is None else Zf[k]))
                     y = raw + nk
                     if extras:
                         if quant is not None:
@@ -279,7 +292,7 @@ def run_loop(plant: Plant, policy, times: np.ndarray, ref: np.ndarray, noise: np
     if status == "diverged" and caught.messages:
         message += mujoco_note(caught.messages[0])
     T[:] = T_list
-    return record(plant, status, message, k_end, times, Xf, Uf, noise, torque_noise, ACT, T, TEL)
+    return record(plant, status, message, k_end, times, Xf, Uf, noise, torque_noise, ACT, T, TEL, Zf)
 
 
 def _raised_here(exc: BaseException) -> bool:
@@ -305,7 +318,9 @@ class Stepper:
     def __init__(self, plant: Plant, n_steps: int) -> None:
         d = plant.data
         self.plant, self.k = plant, 0
-        self.arrays = LoopArrays(plant, n_steps, np.concatenate((d.qpos, d.qvel)), plant.hold_torque, None)
+        self.zi = plant.sensors.dahl_act
+        self.arrays = LoopArrays(plant, n_steps, np.concatenate((d.qpos, d.qvel)), plant.hold_torque, None,
+                                 z0=None if self.zi is None else d.act[self.zi])
         d.ctrl[:] = self.arrays.hold
         self.apply = None if plant.effects is None else plant.effects.bind(d.qpos, d.qvel, d.qfrc_applied)
         self._filtered: list[np.ndarray] = []     # the torque sensor's low-pass output per instant
@@ -316,12 +331,14 @@ class Stepper:
         low-pass carried from instant to instant)."""
         sensors = self.plant.sensors
         ro = sensors.readout
+        Zf = self.arrays.Zf
         if ro is None or ro.a is None:
-            return sensors.sense(self.arrays.Xf[self.k][None], noise[None])[0]
+            return sensors.sense(self.arrays.Xf[self.k][None], noise[None], None if Zf is None else Zf[self.k][None])[0]
         while len(self._filtered) <= self.k:       # each instant's reading once, in order
-            x = self.arrays.Xf[len(self._filtered)]
+            j = len(self._filtered)
+            x = self.arrays.Xf[j]
             self._filtered.append(ro.lowpass(self._filtered[-1] if self._filtered else None,
-                                             ro.correct(x, sensors.C @ x)))
+                                             ro.correct(x, sensors.C @ x, None if Zf is None else Zf[j])))
         return sensors.finish(self._filtered[self.k], noise)
 
     def advance(self, u: np.ndarray, torque_noise: np.ndarray | None = None,
@@ -349,6 +366,8 @@ class Stepper:
         x = a.X[k + 1]
         x[:m.nq] = d.qpos
         x[m.nq:] = d.qvel
+        if a.Z is not None:
+            a.Z[k + 1] = d.act[self.zi]
         self.k = k + 1
         # the cheap test first; the loops' own test names the failure
         if (np.isfinite(a.U[k]).all() and np.abs(x[plant.arm.theta_qpos]).max() <= plant.theta_bound
@@ -416,9 +435,10 @@ def run_batched(plants: Sequence[Plant], step_batch: Callable[[float, np.ndarray
     apply = None if eff is None else eff.bind(qpos, qvel, link_frc)
     aidx = fast_index(p0.act_index)
     th = p0.arm.theta_dof
+    zi = next((p.sensors.dahl_act for p in plants if p.sensors.dahl_act is not None), None)
     a = LoopArrays(p0, N, np.concatenate([qpos, qvel], axis=1), hold, None if telemetry is None else telemetry.shape[1],
-                   batch=B)
-    Xf, X, Uf, U, T, TEL, ACT = a.Xf, a.X, a.Uf, a.U, a.T, a.TEL, a.ACT
+                   batch=B, z0=None if zi is None else act[:, zi])
+    Xf, X, Uf, U, T, TEL, ACT, Zf, Z = a.Xf, a.X, a.Uf, a.U, a.T, a.TEL, a.ACT, a.Zf, a.Z
     W, P, tel = torque_noise, pushes, telemetry
     # Each episode's sensors: C holds its plant's stiffness (tau_j), the quantization its encoders.
     iy, C, quant = stacked([p.sensors for p in plants])
@@ -432,7 +452,7 @@ def run_batched(plants: Sequence[Plant], step_batch: Callable[[float, np.ndarray
     def end(b: int, status: str, message: str, k_end: int) -> None:
         finish(b, record(plants[b], status, message, k_end, times, Xf[:, b], Uf[:, b], noise[:, b],
                          None if W is None else W[:, b], None if ACT is None else ACT[:, b], T[:, b],
-                         None if TEL is None else TEL[:, b]))
+                         None if TEL is None else TEL[:, b], None if Zf is None else Zf[:, b]))
 
     warned: list[str | None] = [None] * B       # each episode's first MuJoCo warning
     printed = np.zeros(sim.warning.shape[:2], dtype=bool)
@@ -449,7 +469,9 @@ def run_batched(plants: Sequence[Plant], step_batch: Callable[[float, np.ndarray
                 xs = Xf[k]                           # the states the sensors read (late by dm)
                 raw = xs[:, iy] if iy is not None else np.einsum("bij,bj->bi", C, xs)
                 if ro is not None:
-                    raw = lp = ro.lowpass(lp, ro.correct(xs, raw))
+                    if Zf is not None:
+                        Z[k] = act[:, zi]
+                    raw = lp = ro.lowpass(lp, ro.correct(xs, raw, None if Zf is None else Zf[k]))
                 y = raw + noise[k]
                 if quant is not None:
                     y = quantize(y, quant)

@@ -150,10 +150,15 @@ class Plant:
         X = np.empty((N, nq + nv))
         X[0] = np.r_[x0[1:1 + nq], x0[1 + nq:1 + nq + nv]]      # FULLPHYSICS: time, qpos, qvel, ...
         X[1:] = after[:-1, 1:1 + nq + nv]
+        zi, Z = self.sensors.dahl_act, None                    # the Dahl states the torque sensor reads
+        if zi is not None:
+            acts = 1 + nq + nv + zi                              # FULLPHYSICS: time, qpos, qvel, act, ...
+            Z = np.r_[x0[acts][None], after[:-1, acts]]
         dm = self.measurement_delay
         if dm:
-            X = np.concatenate([np.repeat(X[:1], dm, axis=0), X[:N - dm]])[:N]
-        return self.sensors.sense(X, noise)
+            late = lambda A: np.concatenate([np.repeat(A[:1], dm, axis=0), A[:N - dm]])[:N]  # noqa: E731
+            X, Z = late(X), None if Z is None else late(Z)
+        return self.sensors.sense(X, noise, Z)
 
     def _open_loop_effects(self, u: np.ndarray, k: int) -> np.ndarray:
         """:func:`_open_loop` with the loop's drive forces: one mj_step at a time (the forces of each
@@ -172,7 +177,9 @@ class Plant:
 
     def measure(self) -> np.ndarray:
         """The measurement of the current state without noise, shape (n_y,)."""
-        return self.sensors.sense(np.r_[self.data.qpos, self.data.qvel][None], np.zeros((1, self.sensors.size)))[0]
+        zi, d = self.sensors.dahl_act, self.data
+        return self.sensors.sense(np.r_[d.qpos, d.qvel][None], np.zeros((1, self.sensors.size)),
+                                  None if zi is None else d.act[zi][None])[0]
 
     @property
     def hold_torque(self) -> np.ndarray:

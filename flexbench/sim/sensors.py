@@ -6,10 +6,12 @@ channels (:func:`measurement_matrix`), ``v`` Gaussian noise of the channels' sta
 ``Q`` the encoders' quantization (:func:`flexbench.measurement.quantize`). The delay is the loop's
 (:mod:`flexbench.sim.loop`). A real joint's sensors (:class:`Readout`, truth only, off by default):
 
-* ``r``: the joint-torque channel ``tau_j`` reads the drive's static spring curve
-  (:func:`flexbench.drive.spring_torque`: dead band, piecewise-linear, cubic) instead of
-  ``k (phi - theta)`` when the spring is nonlinear; the motor encoder (channel ``phi``) reads
-  ``phi + e sin(phi)``, its eccentricity ``encoder_eccentricity`` e (rad), once per revolution;
+* ``r``: the joint-torque channels read the torque the drive transmits to the link where the spring
+  is nonlinear or hysteretic: ``tau_j`` the static curve (:func:`flexbench.drive.spring_torque`:
+  dead band, piecewise-linear, cubic) plus the Dahl element's torque, ``tau_j_dot`` its time
+  derivative (:class:`Readout`), instead of ``k (phi - theta)`` and ``k (phi' - theta')``; the motor
+  encoder (channel ``phi``) reads ``phi + e sin(phi)``, its eccentricity ``encoder_eccentricity`` e
+  (rad), once per revolution;
 * ``L``: the joint-torque sensor's bandwidth ``torque_sensor_bandwidth`` f_c (Hz), a first-order
   low-pass of the ``tau_j`` and ``tau_j_dot`` channels sampled at the control period dt:
   ``F_k = a F_{k-1} + (1 - a) s_k``, ``a = exp(-2 pi f_c dt)``, ``F_{-1} = s_0`` (at rest before the
@@ -23,7 +25,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from ..arm import ArmModel, fast_index
-from ..drive import curve_params, spring_torque
+from ..drive import CURVE_KEYS, curve_params, hysteresis_act, spring_slope, spring_torque
 from ..measurement import MeasurementSpec, quantize
 
 __all__ = ["Sensors", "Readout", "measurement_matrix", "stacked"]
@@ -33,11 +35,27 @@ class Readout:
     """The nonlinear and dynamic part of a joint's sensors, over a leading batch axis or none: the
     parameters are (n,) arrays for one episode, (B, n) for B episodes stacked (:meth:`stack`).
 
+    The joint-torque sensor reads the torque the drive transmits to the link, on the joints whose
+    spring is nonlinear or hysteretic (``on``):
+
+    * ``tau_j = tau_s(delta) + F``: the static curve :func:`~flexbench.drive.spring_torque` (dead band,
+      piecewise-linear, cubic) of ``delta = phi - theta`` plus the Dahl element's torque
+      ``F = sigma0 z`` (N m), z its state in MuJoCo's ``act`` (rad; not in ``[qpos, qvel]``: the loops
+      record it beside the state, ``Z``);
+    * ``tau_j_dot = tau_s'(delta) delta' + sigma0 (delta' - |delta'| F / F_h)`` (N m/s): the slope
+      :func:`~flexbench.drive.spring_slope` times the deflection's rate, plus the Dahl model's
+      ``F' = sigma0 z'``.
+
+    The other joints keep the linear reading ``C x`` (a three-mass joint's torsion bar among them).
+
     Attributes
     ----------
-    tau_rows, phi_rows : ndarray of int or None
-        The entries of ``y`` of the ``tau_j`` / ``phi`` channels (None when not measured or not
-        changed).
+    tau_rows, rate_rows, phi_rows : ndarray of int or None
+        The entries of ``y`` of the ``tau_j`` / ``tau_j_dot`` / ``phi`` channels (None when not
+        measured or not changed).
+    dahl_act : ndarray of int or None, shape (n,)
+        Where each joint's Dahl state z is in ``act`` (0 for a joint without one), None when no joint
+        has one: the entries a loop records as ``Z`` for :meth:`correct`.
     a : ndarray or None, shape ([B,] n_y)
         The low-pass coefficient per entry (0: unfiltered), or None when nothing is filtered.
     """
@@ -47,12 +65,22 @@ class Readout:
         ov = arm.overrides
         value = lambda key: np.broadcast_to(np.asarray(  # noqa: E731
             0.0 if ov is None or getattr(ov, key) is None else getattr(ov, key), dtype=float), (n,)).copy()
+        nq = arm.model.nq
         self.ph, self.th = arm.phi_qpos, arm.theta_qpos
+        self.ph_v, self.th_v = nq + arm.phi_dof, nq + arm.theta_dof        # the rates' columns in x
         self.k1 = arm.stiffness
-        params = curve_params(ov, n) if layout.has("tau_j") else None
-        self.tau_rows = None if params is None else np.arange(layout.slice("tau_j").start, layout.slice("tau_j").stop)
-        self.params = params
-        self.curve_on = np.array(params is not None)
+        params = curve_params(ov, n)
+        self.params = params if params is not None else {key: np.zeros(n) for key in CURVE_KEYS}
+        adr = hysteresis_act(arm.model, n)
+        dahl = adr >= 0
+        self.sigma0 = np.where(dahl, value("hysteresis_stiffness"), 0.0)
+        self.f_h = np.where(dahl, value("hysteresis_torque"), 1.0)          # 1 where none: no 0/0
+        self.dahl_act = np.where(dahl, adr, 0) if dahl.any() else None
+        on = dahl | np.any([v != 0 for v in self.params.values()], axis=0)
+        self.on = on
+        rows = lambda c: (np.arange(layout.slice(c).start, layout.slice(c).stop)  # noqa: E731
+                          if layout.has(c) and on.any() else None)
+        self.tau_rows, self.rate_rows = rows("tau_j"), rows("tau_j_dot")
         ecc = value("encoder_eccentricity")
         self.phi_rows = (np.arange(layout.slice("phi").start, layout.slice("phi").stop)
                          if layout.has("phi") and ecc.any() else None)
@@ -66,7 +94,13 @@ class Readout:
 
     @property
     def active(self) -> bool:
-        return self.tau_rows is not None or self.phi_rows is not None or self.a is not None
+        return (self.tau_rows is not None or self.rate_rows is not None or self.phi_rows is not None
+                or self.a is not None)
+
+    @property
+    def reads_dahl(self) -> bool:
+        """Whether a reading needs the Dahl states ``Z`` (a torque channel on a joint with one)."""
+        return self.dahl_act is not None and (self.tau_rows is not None or self.rate_rows is not None)
 
     @classmethod
     def stack(cls, readouts: Sequence["Readout"], n_y: int) -> "Readout | None":
@@ -76,29 +110,42 @@ class Readout:
             return None
         r0 = readouts[0]
         out = cls.__new__(cls)
-        out.ph, out.th = r0.ph, r0.th
-        out.k1 = np.stack([r.k1 for r in readouts])
-        curved = [r for r in readouts if r.tau_rows is not None]
-        out.tau_rows = curved[0].tau_rows if curved else None
-        out.curve_on = np.array([[r.tau_rows is not None] for r in readouts])
-        zero = {key: np.zeros_like(r0.k1) for key in ("backlash", "stiffness_k2", "stiffness_t1", "stiffness_k3",
-                                                      "stiffness_t2", "stiffness_cubic")}
-        out.params = None if not curved else {key: np.stack([(r.params or zero)[key] for r in readouts])
-                                              for key in zero}
-        eccs = [r for r in readouts if r.phi_rows is not None]
-        out.phi_rows = eccs[0].phi_rows if eccs else None
-        out.ecc = np.stack([r.ecc for r in readouts])
+        out.ph, out.th, out.ph_v, out.th_v = r0.ph, r0.th, r0.ph_v, r0.th_v
+        for key in ("k1", "sigma0", "f_h", "ecc"):
+            setattr(out, key, np.stack([getattr(r, key) for r in readouts]))
+        out.params = {key: np.stack([r.params[key] for r in readouts]) for key in CURVE_KEYS}
+        # an episode whose readout leaves a channel alone keeps its linear reading there
+        for rows in ("tau_rows", "rate_rows", "phi_rows", "dahl_act"):
+            given = [getattr(r, rows) for r in readouts if getattr(r, rows) is not None]
+            setattr(out, rows, given[0] if given else None)
+        out.on = np.stack([r.on for r in readouts])
         out.a = None if all(r.a is None for r in readouts) else np.stack(
             [np.zeros(n_y) if r.a is None else r.a for r in readouts])
         return out
 
-    def correct(self, X: np.ndarray, y: np.ndarray) -> np.ndarray:
+    def correct(self, X: np.ndarray, y: np.ndarray, Z: np.ndarray | None = None) -> np.ndarray:
         """``y`` (..., n_y) read from the states ``X`` (..., nq + nv) with the nonlinear readings in
-        place of the linear ones (a new array)."""
+        place of the linear ones (a new array); ``Z`` (..., n) the Dahl states at the same instants
+        (``act[dahl_act]``), needed when :attr:`reads_dahl`."""
         y = np.array(y, dtype=float)
-        if self.tau_rows is not None:
-            curve = spring_torque(X[..., self.ph] - X[..., self.th], self.k1, self.params)
-            y[..., self.tau_rows] = np.where(self.curve_on, curve, y[..., self.tau_rows])
+        if self.tau_rows is not None or self.rate_rows is not None:
+            delta = X[..., self.ph] - X[..., self.th]
+            F = None
+            if self.reads_dahl:
+                if Z is None:
+                    raise ValueError("the torque sensor reads the Dahl elements' states: pass Z")
+                F = self.sigma0 * Z
+            if self.tau_rows is not None:
+                tau = spring_torque(delta, self.k1, self.params)
+                if F is not None:
+                    tau = tau + F
+                y[..., self.tau_rows] = np.where(self.on, tau, y[..., self.tau_rows])
+            if self.rate_rows is not None:
+                v = X[..., self.ph_v] - X[..., self.th_v]
+                rate = spring_slope(delta, self.k1, self.params) * v
+                if F is not None:
+                    rate = rate + self.sigma0 * (v - np.abs(v) * F / self.f_h)
+                y[..., self.rate_rows] = np.where(self.on, rate, y[..., self.rate_rows])
         if self.phi_rows is not None:
             y[..., self.phi_rows] += self.ecc * np.sin(X[..., self.ph])
         return y
@@ -112,10 +159,11 @@ class Readout:
             prev = s
         return self.a * prev + (1.0 - self.a) * s
 
-    def sequence(self, X: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """The readings of consecutive states ``X`` (m, nq + nv) from their linear ones ``y`` (m, n_y):
-        the corrections, then the low-pass row by row (the same arithmetic as the loops' steps)."""
-        y = self.correct(X, y)
+    def sequence(self, X: np.ndarray, y: np.ndarray, Z: np.ndarray | None = None) -> np.ndarray:
+        """The readings of consecutive states ``X`` (m, nq + nv) (and Dahl states ``Z`` (m, n)) from
+        their linear ones ``y`` (m, n_y): the corrections, then the low-pass row by row (the same
+        arithmetic as the loops' steps)."""
+        y = self.correct(X, y, Z)
         if self.a is not None:
             prev = None
             for k in range(len(y)):
@@ -160,12 +208,20 @@ class Sensors:
         """Measurement noise for ``n_steps`` control instants, shape (n_steps, n_y)."""
         return rng.standard_normal((n_steps, self.std.size)) * self.std
 
-    def sense(self, X: np.ndarray, noise: np.ndarray) -> np.ndarray:
+    @property
+    def dahl_act(self) -> np.ndarray | None:
+        """The ``act`` entries the readings need beside ``[qpos, qvel]`` (the Dahl states, (n,)), or
+        None: a loop records ``Z = act[dahl_act]`` at each instant for :meth:`sense`."""
+        ro = self.readout
+        return ro.dahl_act if ro is not None and ro.reads_dahl else None
+
+    def sense(self, X: np.ndarray, noise: np.ndarray, Z: np.ndarray | None = None) -> np.ndarray:
         """What the sensors read from the states ``X`` (rows ``[qpos, qvel]``, shape (m, nq + nv)) with
-        the noise ``noise`` (m, n_y): ``Q(C x + v)``, the delay not included, shape (m, n_y)."""
+        the noise ``noise`` (m, n_y): ``Q(C x + v)``, the delay not included, shape (m, n_y); ``Z``
+        (m, n) the Dahl states at the same instants when :attr:`dahl_act` is not None."""
         y = X @ self.C.T
         if self.readout is not None:
-            y = self.readout.sequence(X, y)
+            y = self.readout.sequence(X, y, Z)
         return self.finish(y, noise)
 
     def finish(self, y: np.ndarray, noise: np.ndarray) -> np.ndarray:
