@@ -468,23 +468,39 @@ def test_panda_friction_reproduces_the_identified_sigmoid(joint):
 
 # -- the leaderboard's drive family -------------------------------------------------------------------
 
-def test_the_leaderboard_s_drive_family_sweeps_each_effect_through_the_preset():
+def drive_family(board):
+    """The drive sweeps of a board's suite file: {key: (points (7, n_joints or 1), the scenario)}."""
     import tomllib
     from pathlib import Path
 
+    path = Path(__file__).resolve().parent.parent / "flexbench" / "suites" / f"{board}.toml"
+    out = {}
+    for s in tomllib.loads(path.read_text())["scenario"]:
+        if s["family"] == "drive":
+            (axis, values), = s["sweep"].items()
+            out[axis.removeprefix("plant.")] = (np.array(values, dtype=float).reshape(len(values), -1), s)
+    return out
+
+
+@pytest.mark.parametrize("board, rotor_damping", [("leaderboard", 1.5), ("leaderboard-two-link", 1.0)])  # joint 1's
+def test_the_leaderboard_s_drive_family_sweeps_each_effect_through_the_preset(board, rotor_damping):
     from flexbench.drive import DRIVE_KEYS
 
-    path = Path(__file__).resolve().parent.parent / "flexbench" / "suites" / "leaderboard.toml"
-    scen = [s for s in tomllib.loads(path.read_text())["scenario"] if s["family"] == "drive"]
-    axes = {}
-    for s in scen:
-        (axis, values), = s["sweep"].items()
-        key = axis.removeprefix("plant.")
-        assert key in DRIVE_KEYS and len(values) >= 7 and values == sorted(values, reverse=values[0] > values[-1])
-        axes[key] = values
+    axes = drive_family(board)
+    for key, (points, _) in axes.items():
+        assert key in DRIVE_KEYS and len(points) >= 7
+        steps = np.sign(np.diff(points, axis=0))           # each joint's points monotone, all one way
+        assert np.all(steps == steps[0, 0]) and steps[0, 0] != 0
     wm = presets()["cjt_wmbig10k"]["values"]
     for key in ("breakaway_torque", "cogging_torque", "ripple_amplitude"):
-        assert wm[key] in axes[key][:-1]                # through the preset's value, and beyond it
-    assert axes["supply_voltage"][0] == wm["supply_voltage"]             # and down from the preset's 24 V
+        assert wm[key] in axes[key][0][:-1, 0]         # through the preset's value, and beyond it
+    assert axes["supply_voltage"][0][0, 0] == wm["supply_voltage"]     # and down from the preset's 24 V
+    ratio = axes["rotor_damping_neg"][0][:, 0] / rotor_damping          # the preset's asymmetry among them
+    assert np.any(np.abs(ratio / (wm["rotor_damping_neg"] / wm["rotor_damping"]) - 1) < 1e-3)
     assert {"backlash", "hysteresis_torque", "stiffness_cubic", "rotor_friction_neg", "rotor_damping_neg",
             "encoder_eccentricity", "torsion_stiffness"} <= set(axes)
+
+
+def test_every_arm_s_board_has_the_same_drive_sweeps():
+    one, two = drive_family("leaderboard"), drive_family("leaderboard-two-link")
+    assert {k: s["name"] for k, (_, s) in one.items()} == {k: s["name"] for k, (_, s) in two.items()}

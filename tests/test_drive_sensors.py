@@ -147,7 +147,7 @@ def test_tau_j_is_the_torque_that_accelerates_the_link(effect):
     th, w, dt = out.qpos[:, 0], out.qvel[:, 0], 1e-3
     drive = J_L * (w[2:] - w[:-2]) / (2 * dt) + B_L * w[1:-1] + MGL * np.sin(th[1:-1])
     err = np.abs(out.y[1:-1, 2] - drive).max()
-    assert err < 1e-3, err                   # central difference: 2e-5 (smooth) to 6e-4 N m (kinks)
+    assert err < 1e-3, err                   # central difference: 1e-5 (smooth) to 7e-4 N m (kinks)
     if effect != "three-mass":               # (the bar's reading k_b (gamma - theta) is linear)
         assert np.abs(linear(out)[0][1:-1] - drive).max() > 0.05       # the linear reading is off
 
