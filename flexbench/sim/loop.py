@@ -2,7 +2,8 @@
 
 At each control instant ``t_k = k dt`` of an episode the loop
 
-1. records the state ``x_k = [qpos, qvel]`` (and the actuator state, when the motor has a lag);
+1. records the state ``x_k = [qpos, qvel]`` (and the actuator state, when the motor has a lag, and
+   the Dahl states the joint-torque sensor reads);
 2. forms the measurement ``y_k = Q(C x_{k - d_m} + v_k)`` (:class:`~flexbench.sim.sensors.Sensors`):
    the channels read ``d_m = measurement_delay`` periods late (the initial state before the start),
    Gaussian noise ``v_k`` drawn in advance, the encoders' quantization ``Q``;
@@ -139,7 +140,7 @@ class LoopArrays:
     ACT : ndarray or None, shape (N, [B,] n)
         The lagging actuators' state at each instant (the applied torque), when the motors lag.
     Zf, Z : ndarray or None, shape (N + 1 + d_m, [B,] n)
-        The Dahl states the torque sensor reads (``act[z_index]``, from ``z0`` at the start), laid
+        The Dahl states the torque sensor reads (``act[dahl_act]``, from ``z0`` at the start), laid
         out as ``Xf`` and ``X``, when :attr:`Sensors.dahl_act <flexbench.sim.sensors.Sensors.dahl_act>`
         is not None.
     hold : ndarray, shape ([B,] n)
