@@ -166,6 +166,25 @@ def test_robustness_figures_one_and_two_axes(tmp_path):
         c: {hex_color(controller_color(c))} for c in ("stochastic", "b")}
 
 
+def test_robustness_figures_take_a_value_per_joint():
+    """A sweep point with one value per joint (a list, as in a results row read back from JSON) is
+    drawn at its rank and labelled with every joint's value."""
+    rows = []
+    for points in ([0.5, 0.25], [1.0, 0.5], [2.0, 1.0]):
+        for k in range(2):
+            r = row(f"y[backlash={points}]", "pd-gravity", k, rms_error=points[0] * (k + 1))
+            r["axis_backlash"] = list(points)
+            rows.append(r)
+    drawn = robustness_figures(rows)
+    curves = next(d for d in drawn if d.name == "robustness_y_backlash")
+    (_, line), *_ = controller_lines(curves.figure)
+    assert list(line.get_xdata()) == [0.0, 1.0, 2.0]
+    ticks = [t.get_text() for t in curves.figure.axes[0].get_xticklabels()]
+    assert ticks == ["0.5/0.25", "1/0.5", "2/1"]
+    for d in drawn:
+        plt.close(d.figure)
+
+
 def test_the_report_package_does_not_import_matplotlib():
     code = ("import sys, flexbench.report, flexbench.compare, flexbench.cli; "
             "print('matplotlib' in sys.modules)")

@@ -370,19 +370,39 @@ def _sweep(rows: Sequence[dict]):
     for r in rows:
         groups[base_scenario(r["scenario"])].append(r)
     for base, rs in groups.items():
-        axes = [c for c in cols if len({r.get(c) for r in rs if c in r}) > 1]
+        axes = [c for c in cols if len({_point(r.get(c)) for r in rs if c in r}) > 1]
         if axes:
             first = {}
             for r in rs:
                 first.setdefault(r["scenario"], r)
             aggs = aggregate(rs)
-            yield base, rs, axes, [(a, {c: first[a["scenario"]].get(c) for c in axes}) for a in aggs]
+            yield base, rs, axes, [(a, {c: _point(first[a["scenario"]].get(c)) for c in axes}) for a in aggs]
 
 
-def _values_axis(ax, values: Sequence[float], log: bool) -> None:
+def _point(v):
+    """A sweep point as a set member: a per-joint list of values becomes a tuple."""
+    return tuple(v) if isinstance(v, list) else v
+
+
+def _text(v) -> str:
+    """A sweep point as a tick label: ``0.5``, or ``0.5/0.25`` for one value per joint."""
+    return "/".join(f"{x:g}" for x in v) if isinstance(v, tuple) else f"{v:g}"
+
+
+def _values_axis(ax, values: Sequence, log: bool) -> None:
     if log:
         ax.set_xscale("log")
-    ax.set_xticks(values, [f"{v:g}" for v in values], rotation=60 if len(values) > 4 else 0, fontsize=6)
+    per_joint = any(isinstance(v, tuple) for v in values)     # "a/b" labels are wide
+    ax.set_xticks(_positions(values, values), [_text(v) for v in values],
+                  rotation=60 if len(values) > 4 else 30 if per_joint else 0, fontsize=6)
+
+
+def _positions(xs: Sequence, values: Sequence) -> np.ndarray:
+    """Where the points ``xs`` sit on the axis of the sorted ``values``: at their value, or at their
+    rank when the points are per-joint tuples (no one number orders them)."""
+    if any(isinstance(v, tuple) for v in values):
+        return np.array([values.index(x) for x in xs], dtype=float)
+    return np.array(xs, dtype=float)
     ax.minorticks_off()
 
 
@@ -424,7 +444,8 @@ def iter_robustness_figures(rows: Sequence[dict], judge=None, upper=None) -> Ite
             combos = sorted({tuple(v[o] for o in others) for _, v in aggs})
             xs = sorted({v[axis] for _, v in aggs})
             # Ratios and noise levels are read on a log scale (0.5 and 2 equally far from 1).
-            log_x = min(xs) > 0 and len(xs) > 2 and max(xs) / min(xs) >= 4
+            log_x = (not isinstance(xs[0], tuple) and min(xs) > 0 and len(xs) > 2
+                     and max(xs) / min(xs) >= 4)
             with _style() as plt:
                 fig, grid = plt.subplots(2, 4, figsize=(TEXT_WIDTH, 4.4))
                 for ax, m in zip(grid.flat, _CURVE_METRICS):
@@ -435,7 +456,7 @@ def iter_robustness_figures(rows: Sequence[dict], judge=None, upper=None) -> Ite
                                          and tuple(v[o] for o in others) == combo)
                             if not pts:
                                 continue
-                            x = np.array([p[0] for p in pts], dtype=float)
+                            x = _positions([p[0] for p in pts], xs)
                             style = dict(color=color, ls=JOINT_STYLES[k % len(JOINT_STYLES)],
                                          marker=_MARKERS[k % len(_MARKERS)], ms=2.5, lw=1.0,
                                          gid=f"controller:{c}")
@@ -477,7 +498,7 @@ def iter_robustness_figures(rows: Sequence[dict], judge=None, upper=None) -> Ite
                     for k, combo in enumerate(combos):
                         handles.append(_proxy(color="0.3", ls=JOINT_STYLES[k % len(JOINT_STYLES)],
                                               marker=_MARKERS[k % len(_MARKERS)], ms=3))
-                        labels.append(", ".join(f"{axis_symbol(o)} = {v:g}" for o, v in zip(others, combo)))
+                        labels.append(", ".join(f"{axis_symbol(o)} = {_text(v)}" for o, v in zip(others, combo)))
                 handles.append(_proxy(color="0.3", ls="none", marker="x", ms=6, mew=1.3))
                 labels.append("some (or, on the top edge,\nall) episodes failed")
                 legend_ax.legend(handles, labels, loc="center", fontsize=7)
@@ -528,8 +549,8 @@ def heatmap_figure(base: str, rows: Sequence[dict], axes: Sequence[str], aggs) -
                 cell = cmap(norm(val)) if np.isfinite(val) else cmap.get_bad()
                 ax.text(ix, iy, f"{val:.2g}" if np.isfinite(val) else "failed", ha="center", va="center",
                         fontsize=6, color=ink_on(cell))           # black or white, by the cell's luminance
-            ax.set_xticks(range(len(v1)), [f"{v:g}" for v in v1])
-            ax.set_yticks(range(len(v2)), [f"{v:g}" for v in v2])
+            ax.set_xticks(range(len(v1)), [_text(v) for v in v1])
+            ax.set_yticks(range(len(v2)), [_text(v) for v in v2])
             ax.grid(False)
             ax.set_title(c, color=text_color(colors[c]), fontweight="bold")
             if k % cols == 0:
