@@ -8,12 +8,12 @@ from pathlib import Path
 from typing import Any
 
 from .controllers.base import registry
-from .errors import FlexbenchError, ResultsError, ScenarioError
+from .errors import ResultsError, ScenarioError
 from .harness import runtime_for
+from .identify import IdentificationResult
 from .results import atomic_write_text, file_stem, representative_series
 from .rundir import RunDir
 from .scenario import Scenario, Suite
-from .tasks import spec_identifies
 
 __all__ = ["save_identification", "finish_run", "paper_analysis", "write_scenario_recording", "write_overlay_recording"]
 
@@ -37,9 +37,9 @@ def save_identification(out: Path, scenario: Scenario, shaping: dict) -> Path:
 
 
 def finish_run(suite: Suite, out: Path, rows: list[dict], *, record: bool, report: bool, decimate: int = 1,
-            modes: dict | None = None) -> None:
-    """The recording and the report of a finished run; ``modes``: the eigenvalues of a ``paper``
-    report."""
+            modes: dict | None = None, identification: IdentificationResult | None = None) -> None:
+    """The recording and the report of a finished run; ``modes`` and ``identification``: the
+    eigenvalues and the first scenario's identification of a ``paper`` report (see :func:`paper_analysis`)."""
     episodes = representative_series(out, rows)
     if record:
         from .recording import ViewOptions, write_recording
@@ -54,11 +54,11 @@ def finish_run(suite: Suite, out: Path, rows: list[dict], *, record: bool, repor
         from .report import write_report
 
         if suite.report == "paper":
-            paper_analysis(suite, out, modes)
+            paper_analysis(suite, out, modes, identification)
         write_report(out, suite=suite, rows=rows, episodes=episodes)
 
 
-def paper_analysis(suite: Suite, out: Path, modes: dict) -> dict:
+def paper_analysis(suite: Suite, out: Path, modes: dict, identification: IdentificationResult | None = None) -> dict:
     """The physics behind the ``paper`` report, computed at run time (``flexbench report`` only reads it).
 
     * The closed-loop eigenvalues at rest of every controller in every scenario
@@ -69,7 +69,9 @@ def paper_analysis(suite: Suite, out: Path, modes: dict) -> dict:
       (:mod:`flexbench.report.identification`); the other scenarios' shaping-filter records get the
       same ``_meta`` with units.
 
-    ``modes``: the eigenvalues, computed by the runner on its workers. Written to
+    ``modes``: the eigenvalues, computed by the runner on its workers; ``identification``: the first
+    scenario's, with its spectra, from the runner's identification stage
+    (:func:`flexbench.runner.identify_suite`; None when no controller identifies). Written to
     ``analysis.json``; returns its content.
     """
     import re
@@ -78,17 +80,12 @@ def paper_analysis(suite: Suite, out: Path, modes: dict) -> dict:
     from .report.identification import safe_name, save_spectra
 
     analysis: dict[str, Any] = {"units": {"eigenvalues": EIGENVALUE_UNITS}, "eigenvalues": modes}
-    if any(spec_identifies(c) for c in suite.controllers):
+    if identification is not None:
         first = suite.scenarios[0]
-        try:
-            result = runtime_for(first).identification()
-        except FlexbenchError as exc:
-            analysis["identification"] = {"scenario": first.name, "error": str(exc)}
-        else:
-            json_path, npz_path = save_spectra(out / "identification", safe_name(first.name), result,
-                                               scenario=first.name, scenario_hash=first.hash())
-            analysis["identification"] = {"scenario": first.name, "shaping": f"identification/{json_path.name}",
-                                          "spectra": f"identification/{npz_path.name}"}
+        json_path, npz_path = save_spectra(out / "identification", safe_name(first.name), identification,
+                                           scenario=first.name, scenario_hash=first.hash())
+        analysis["identification"] = {"scenario": first.name, "shaping": f"identification/{json_path.name}",
+                                      "spectra": f"identification/{npz_path.name}"}
     # One [re, im] pair per line: the file stays readable at thousands of eigenvalues.
     text = re.sub(r"\[\s+(\S+),\s+(\S+)\s+\]", r"[\1, \2]", json.dumps(analysis, indent=1))
     atomic_write_text(out / "analysis.json", text + "\n")

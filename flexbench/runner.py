@@ -20,7 +20,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,12 +29,14 @@ from . import interrupts
 from .errors import IdentificationError, OutputError, ResultsError, ScenarioError
 from .executors import DEFAULT_BATCH, EXECUTORS, WorkerCrash, make_executor
 from .harness import DEFAULT_EPISODE_TIMEOUT
+from .identify import IdentificationResult
 from .products import finish_run, save_identification, write_scenario_recording
 from .provenance import explain_mismatch, suite_hash, suite_inputs
 from .results import Journal, file_stem, load_series, provenance, save_series, series_name, write_snapshots
 from .rundir import RunDir
 from .scenario import Suite
-from .tasks import BatchTask, ModesTask, Task, crash_row, make_batches, modes_task, spec_identifies, tasks_of, work
+from .tasks import (BatchTask, IdentifyTask, ModesTask, Task, crash_row, make_batches, modes_task, spec_identifies,
+                    tasks_of, work)
 
 __all__ = ["run_suite", "evaluate_suite", "identify_suite", "planned_files", "SuiteRun", "check_output_dir",
            "DEFAULT_BATCH", "write_scenario_recording"]
@@ -174,7 +176,9 @@ def run_suite(suite: Suite, out: Path, *, jobs: int = 1, executor: str = "proces
         modes = None
         try:
             ex = make_executor(executor, jobs, address)
-            shaping = identify_suite(suite, ex, progress)
+            # the paper report draws the first scenario's spectra (Figs. 2 and 3): from this experiment
+            identified = identify_suite(suite, ex, progress, spectra=(0,) if report and suite.report == "paper" else ())
+            shaping = {i: r.to_dict() for i, r in identified.items()}
             if not resume:
                 rundir.clear()
             journal = Journal(out / "episodes.jsonl", suite.name, shash, resume, keys=keys,
@@ -203,19 +207,23 @@ def run_suite(suite: Suite, out: Path, *, jobs: int = 1, executor: str = "proces
                                f"--resume {out}")
         if record or report:
             with rundir.track(".", "figures", "identification"):
-                finish_run(suite, out, rows, record=record, report=report, decimate=decimate, modes=modes)
+                finish_run(suite, out, rows, record=record, report=report, decimate=decimate, modes=modes,
+                           identification=identified.get(0))
         return SuiteRun(out, rows, n_run)
 
 
 def evaluate_suite(suite: Suite, *, jobs: int = 1, executor: str = "process", address: str | None = None,
                    episode_timeout: float | None = None,
-                   progress: Callable[..., None] | None = None, batch: int = DEFAULT_BATCH) -> list[dict]:
+                   progress: Callable[..., None] | None = None, batch: int = DEFAULT_BATCH,
+                   identified: dict[int, IdentificationResult] | None = None) -> list[dict]:
     """Run every episode of ``suite`` and return its rows in canonical order, writing no file.
 
     The same episodes, rows and determinism as :func:`run_suite` (identification first, every
     executor, crash isolation, time limits), without the series, journal, report or recording: for
     tools that evaluate many suites, such as the tuner. ``progress(done, total, failures, running=...)``;
-    ``batch`` as for :func:`run_suite`.
+    ``batch`` as for :func:`run_suite`. ``identified``: :func:`identify_suite` of a suite with these
+    scenarios, run once beforehand (the tuner evaluates many suites of the same scenarios); None: run
+    it here.
     """
     _check_batch(batch)
     if executor not in EXECUTORS:
@@ -226,8 +234,10 @@ def evaluate_suite(suite: Suite, *, jobs: int = 1, executor: str = "process", ad
     rows: dict[tuple, dict] = {}
     ex = make_executor(executor, jobs, address)
     try:
-        shaping = identify_suite(suite, ex, progress)
-        tasks = [dataclasses.replace(t, shaping=shaping.get(t.scenario_index)) for t in tasks]
+        if identified is None:
+            identified = identify_suite(suite, ex, progress)
+        tasks = [dataclasses.replace(t, shaping=identified[t.scenario_index].to_dict()
+                                     if t.scenario_index in identified else None) for t in tasks]
         failures = 0
         for task, res in _run_units(ex, make_batches(tasks, batch)):
             if task is not None:
@@ -246,25 +256,29 @@ def _check_batch(batch: int) -> None:
         raise ScenarioError(f"--batch {batch!r}: must be a whole number of episodes >= 1")
 
 
-def identify_suite(suite: Suite, ex, progress) -> dict[int, dict]:
-    """Run the identification experiment of every scenario that a controller needs it for, before any
-    episode; a scenario whose experiment fails stops the run here (IdentificationError naming it)."""
+def identify_suite(suite: Suite, ex, progress=None, spectra: Collection[int] = ()) -> dict[int, IdentificationResult]:
+    """The identification stage: the experiment on every scenario's plant when a controller needs it
+    (``Controller.uses_identification``), on the executor ``ex``, before any episode. Returns the
+    identifications by scenario index (none when no controller identifies): the shaping filter of
+    each, and the spectra and coupled fit of the scenarios in ``spectra``. The episodes, the
+    eigenvalue analysis and the tuner get their controllers' ``context.identify()`` from it; a
+    scenario whose experiment fails stops the run here (IdentificationError naming it)."""
     if not any(spec_identifies(c) for c in suite.controllers):
         return {}
-    jobs = [(suite, i) for i in range(len(suite.scenarios))]
-    shaping: dict[int, dict] = {}
+    jobs = [IdentifyTask(suite, i, i in spectra) for i in range(len(suite.scenarios))]
+    identified: dict[int, IdentificationResult] = {}
     for job, res in ex.run(work, jobs):
         if job is None:
             continue
         if isinstance(res, WorkerCrash):
-            raise IdentificationError(f"scenario {suite.scenarios[job[1]].name!r}: the identification experiment "
-                                      f"failed: {res.message}")
-        i, sf, message = res
-        if sf is None:
+            raise IdentificationError(f"scenario {suite.scenarios[job.scenario_index].name!r}: the identification "
+                                      f"experiment failed: {res.message}")
+        i, result, message = res
+        if result is None:
             raise IdentificationError(f"scenario {suite.scenarios[i].name!r}: the identification experiment "
                                       f"cannot succeed: {message}")
-        shaping[i] = sf
-    return shaping
+        identified[i] = result
+    return dict(sorted(identified.items()))
 
 
 def _drop_unreadable_series(out: Path, suite: Suite, journal: Journal) -> None:

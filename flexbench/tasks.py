@@ -17,10 +17,12 @@ from .episode import Episode
 from .errors import FlexbenchError
 from .estimation.shaping import ShapingFilter
 from .harness import DEFAULT_EPISODE_TIMEOUT, run_episode, runtime_for
+from .identify import IdentificationResult
 from .results import RESULT_METRICS, format_value, provenance, save_series
 from .scenario import ControllerSpec, Scenario, Suite, episode_seeds
 
-__all__ = ["Task", "TaskResult", "BatchTask", "ModesTask", "run_task", "run_batch_task", "modes_task", "identify_task",
+__all__ = ["Task", "TaskResult", "BatchTask", "ModesTask", "IdentifyTask", "run_task", "run_batch_task", "modes_task",
+           "identify_task",
            "make_batches", "tasks_of", "scenario_columns", "crash_row", "spec_identifies", "work",
            "MODES_SETTLE", "MAX_BATCH_STEPS"]
 
@@ -202,14 +204,26 @@ def make_batches(tasks: list[Task], batch: int) -> list[Task | BatchTask]:
     return [u if isinstance(u, Task) else u[0] if len(u) == 1 else BatchTask(tuple(u)) for u in units]
 
 
-def identify_task(job: tuple[Suite, int]) -> tuple[int, dict | None, str]:
-    """Identify the plant of scenario ``job[1]`` (a worker function): ``(index, shaping filter as a
-    dict or None, the error message if the experiment failed)``."""
-    suite, i = job
+@dataclass(frozen=True)
+class IdentifyTask:
+    """The identification experiment on one scenario's plant, run by the executor before any episode;
+    ``spectra``: send back the spectra and the coupled fit too (the ``paper`` report's Figs. 2 and 3),
+    else the shaping filter alone."""
+
+    suite: Suite
+    scenario_index: int
+    spectra: bool = False
+
+
+def identify_task(task: IdentifyTask) -> tuple[int, IdentificationResult | None, str]:
+    """Identify the plant of the task's scenario (a worker function): ``(index, the identification or
+    None, the error message if the experiment failed)``."""
+    i = task.scenario_index
     try:
-        return i, runtime_for(suite.scenarios[i]).identification().shaping.to_dict(), ""
+        result = runtime_for(task.suite.scenarios[i]).identification()
     except FlexbenchError as exc:
         return i, None, str(exc)
+    return i, result if task.spectra else IdentificationResult(result.shaping), ""
 
 
 def spec_identifies(spec: ControllerSpec) -> bool:
@@ -240,10 +254,10 @@ def modes_task(task: ModesTask) -> dict:
                       settle=MODES_SETTLE).to_json()
 
 
-def work(item: Task | BatchTask | ModesTask | tuple[Suite, int]):
+def work(item: Task | BatchTask | ModesTask | IdentifyTask):
     """The worker function: an episode (a Task), a batch of them (a BatchTask), an eigenvalue analysis
-    (a ModesTask) or an identification experiment (suite, scenario)."""
-    if isinstance(item, tuple):
+    (a ModesTask) or an identification experiment (an IdentifyTask)."""
+    if isinstance(item, IdentifyTask):
         return identify_task(item)
     if isinstance(item, ModesTask):
         return modes_task(item)

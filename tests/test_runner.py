@@ -442,6 +442,38 @@ def test_stochastic_controller_stores_its_identification(tmp_path):
         assert len(ident[k]) == 1 and math.isfinite(ident[k][0]) and ident[k][0] > 0, k
 
 
+def test_the_identification_stage_returns_the_data_the_episodes_use(tmp_path):
+    """identify_suite returns each scenario's identification (the spectra only where asked);
+    evaluate_suite given it runs no experiment of its own and its controllers get exactly that."""
+    import dataclasses
+
+    from flexbench.executors import make_executor
+    from flexbench.harness import runtime_for
+    from flexbench.identify import IdentificationResult
+    from flexbench.runner import evaluate_suite, identify_suite
+
+    suite = load_suite(str(suite_file(tmp_path, seeds=1, controllers=("stochastic", "pd-gravity"))))
+    ex = make_executor("serial", 1, None)
+    try:
+        identified = identify_suite(suite, ex, spectra=(1,))
+    finally:
+        ex.close()
+    assert sorted(identified) == [0, 1]
+    assert not identified[0].spectra and len(identified[1].spectra) == 1
+    assert identified[0].to_dict() != identified[1].to_dict()
+    rows = lambda r: [(x["scenario"], x["controller"], x["status"], x["rms_error"], x["rms_torque"]) for x in r]  # noqa: E731
+    base = rows(evaluate_suite(suite, executor="serial"))
+    assert rows(evaluate_suite(suite, executor="serial", identified=identified)) == base
+    detuned = {i: IdentificationResult(dataclasses.replace(r.shaping, omega_n=tuple(1.3 * w for w in r.shaping.omega_n)))
+               for i, r in identified.items()}
+    other = rows(evaluate_suite(suite, executor="serial", identified=detuned))
+    for a, b in zip(base, other):
+        assert (a == b) == (a[1] == "pd-gravity"), (a, b)      # only the identifying controller changes
+    # the worker's experiment is the one this process runs on the same scenario (run here last: forked
+    # workers would inherit it)
+    assert identified[1].to_dict() == runtime_for(suite.scenarios[1]).identification().to_dict()
+
+
 # --------------------------------------------------------------------------------------------------
 # Results files
 # --------------------------------------------------------------------------------------------------

@@ -581,8 +581,9 @@ class _Tracker:
 
 
 def _run_batch(storage, plan: TunePlan, batch: int, tracker: _Tracker, *, jobs: int, executor: str,
-               address: str | None, episode_timeout: float | None) -> None:
-    """Ask, evaluate (one suite) and tell batch ``batch`` of every controller's study."""
+               address: str | None, episode_timeout: float | None, identified: dict) -> None:
+    """Ask, evaluate (one suite) and tell batch ``batch`` of every controller's study; ``identified``:
+    the training scenarios' identification (:func:`flexbench.runner.identify_suite`)."""
     from ..runner import evaluate_suite
 
     k = plan.settings.batch
@@ -609,7 +610,7 @@ def _run_batch(storage, plan: TunePlan, batch: int, tracker: _Tracker, *, jobs: 
             tracker.show((done, total), failures)
 
         for row in evaluate_suite(plan.batch_suite(specs), jobs=jobs, executor=executor, address=address,
-                                  episode_timeout=episode_timeout, progress=progress):
+                                  episode_timeout=episode_timeout, progress=progress, identified=identified):
             rows.setdefault(row["controller"], []).append(row)
     for space, number, params, invalid in work:
         outcome = invalid or plan.objective.outcome(rows.get(_label(space.controller, number), []))
@@ -618,13 +619,18 @@ def _run_batch(storage, plan: TunePlan, batch: int, tracker: _Tracker, *, jobs: 
     tracker.show()
 
 
-def _identify_here(plan: TunePlan) -> None:
-    """Run the training scenarios' identification experiments in this process, once: local workers
-    forked later inherit the result instead of running the experiment again for every batch."""
-    from ..harness import runtime_for
+def _identify(plan: TunePlan, held, jobs: int, executor: str, address: str | None) -> dict:
+    """The training scenarios' identification stage (:func:`flexbench.runner.identify_suite`), once for
+    every batch, on ``held`` or an executor of its own."""
+    from ..executors import make_executor
+    from ..runner import identify_suite
 
-    for s in plan.scenarios:
-        runtime_for(s).identification()
+    ex = held if held is not None else make_executor(executor, jobs, address)
+    try:
+        return identify_suite(plan.batch_suite(plan.suite.controllers), ex)
+    finally:
+        if ex is not held:
+            ex.close()
 
 
 def tune(plan: TunePlan, out: Path, *, jobs: int = 1, executor: str = "process", address: str | None = None,
@@ -681,9 +687,7 @@ def tune(plan: TunePlan, out: Path, *, jobs: int = 1, executor: str = "process",
                 # What can fail comes before an earlier tuning's files are deleted.
                 if executor == "ray":      # one Ray instance for all batches (else each batch starts one)
                     held = make_executor(executor, jobs, address)
-                elif any(make_controller(c.target, c.param_dict).uses_identification()
-                         for c in plan.suite.controllers):
-                    _identify_here(plan)
+                identified = _identify(plan, held, jobs, executor, address)
                 if not resume:
                     rundir.clear()
                     storage = _storage(path)
@@ -692,7 +696,7 @@ def tune(plan: TunePlan, out: Path, *, jobs: int = 1, executor: str = "process",
                 tracker = _Tracker(plan, read_study(storage, plan), progress)
                 for b in range(plan.n_batches):
                     _run_batch(storage, plan, b, tracker, jobs=jobs, executor=executor, address=address,
-                               episode_timeout=episode_timeout)
+                               episode_timeout=episode_timeout, identified=identified)
                 trials = read_study(storage, plan)
         finally:
             optuna.logging.set_verbosity(verbosity)
