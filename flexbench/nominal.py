@@ -64,7 +64,6 @@ class NominalModel:
         self.torque_limit = arm.torque_limit
         self._J_m_diag = np.diag(self.J_m)
         self._zeros = np.zeros(n)
-        self._batch = None   # (k, model, data, views...) of the k-copy model of link_torque_batch
         self._M_ll = (self._th_v, self._th_v) if isinstance(self._th_v, slice) else np.ix_(arm.theta_dof,
                                                                                               arm.theta_dof)
         self._bind()
@@ -80,10 +79,8 @@ class NominalModel:
         self._qacc[:] = 0.0
 
     def __getstate__(self) -> dict:
-        # The views must follow the MjData through copies and pickles: drop them (and the batch
-        # model, rebuilt on use), rebind after.
+        # The views must follow the MjData through copies and pickles: drop them, rebind after.
         state = {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
-        state["_batch"] = None
         return state
 
     def __setstate__(self, state: dict) -> None:
@@ -136,26 +133,6 @@ class NominalModel:
         if out is None:
             return self._qfrc_inverse[self._th_v].copy()
         out[:] = self._qfrc_inverse[self._th_v]
-        return out
-
-    def link_torque_batch(self, theta: np.ndarray, theta_dot: np.ndarray, theta_ddot: np.ndarray,
-                          out: np.ndarray, inertia_out: np.ndarray | None = None) -> np.ndarray:
-        """:meth:`link_torque` at ``k`` states at once (rows), in one MuJoCo call on a model with ``k``
-        copies of the arm (:class:`InverseDynamics`, built on first use).
-
-        Parameters
-        ----------
-        theta, theta_dot, theta_ddot : ndarray, shape (k, n)
-        out : ndarray, shape (k, n)
-            Receives the torques (N m).
-        inertia_out : ndarray, shape (n, n), optional
-            Receives J_l at the first state.
-        """
-        k = theta.shape[0]
-        if self._batch is None or self._batch.k != k:
-            self._batch = InverseDynamics([self], k)
-        self._batch(theta[None], theta_dot[None], theta_ddot[None], out=out[None],
-                    inertia_out=None if inertia_out is None else inertia_out[None])
         return out
 
     def link_inertia(self, theta: np.ndarray) -> np.ndarray:

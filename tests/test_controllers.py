@@ -233,16 +233,18 @@ def test_slow_law_on_path_is_the_law_at_zero_error(model):
 
 
 def _batch_vs_single(two, rtol):
+    """The batched inverse dynamics (InverseDynamics: three copies of the arm in one mj_inverse, as
+    the slow law calls it) against one NominalModel.link_torque call per state."""
     rng = np.random.default_rng(11)
     th, thd, thdd = rng.normal(size=(3, 2)), rng.normal(size=(3, 2)), rng.normal(size=(3, 2))
-    out, J0 = np.zeros((3, 2)), np.zeros((2, 2))
-    two.link_torque_batch(th, thd, thdd, out, inertia_out=J0)
+    out, J0 = np.zeros((1, 3, 2)), np.zeros((1, 2, 2))
+    NominalBatch([two]).evaluator(3)(th[None], thd[None], thdd[None], out=out, inertia_out=J0)
     for k in range(3):
-        np.testing.assert_allclose(out[k], two.link_torque(th[k], thd[k], thdd[k]), rtol=rtol, atol=rtol)
-    np.testing.assert_allclose(J0, two.link_inertia(th[0]), rtol=rtol)
+        np.testing.assert_allclose(out[0, k], two.link_torque(th[k], thd[k], thdd[k]), rtol=rtol, atol=rtol)
+    np.testing.assert_allclose(J0[0], two.link_inertia(th[0]), rtol=rtol)
 
 
-def test_link_torque_batch_close_to_single_calls(two):
+def test_batched_link_torque_close_to_single_calls(two):
     _batch_vs_single(two, rtol=1e-6)
     # and link_torque is J_l a + n
     rng = np.random.default_rng(12)
@@ -251,19 +253,18 @@ def test_link_torque_batch_close_to_single_calls(two):
                                two.link_inertia(th) @ thdd + two.link_bias(th, thd), rtol=1e-11)
 
 
-def test_link_torque_batch_equals_single_calls_single_link(single):
+def test_batched_link_torque_equals_single_calls_single_link(single):
     # the single link's parameters survive the 6-digit MJCF text exactly
     rng = np.random.default_rng(13)
     th, thd, thdd = rng.normal(size=(3, 1)), rng.normal(size=(3, 1)), rng.normal(size=(3, 1))
-    out = np.zeros((3, 1))
-    single.link_torque_batch(th, thd, thdd, out)
+    out = NominalBatch([single]).evaluator(3)(th[None], thd[None], thdd[None])[0]
     for k in range(3):
         np.testing.assert_allclose(out[k], single.link_torque(th[k], thd[k], thdd[k]), rtol=1e-13, atol=1e-13)
         closed = J_L * thdd[k] + B_L * thd[k] + C_G * np.sin(th[k])
         np.testing.assert_allclose(out[k], closed, rtol=1e-12, atol=1e-12)
 
 
-def test_link_torque_batch_equals_single_calls(two):
+def test_batched_link_torque_equals_single_calls(two):
     _batch_vs_single(two, rtol=1e-12)
 
 

@@ -1,5 +1,5 @@
 """Estimation: discretisation against scipy's expm and Van Loan, the lean EKF update against
-filterpy's stock update, the EKF against the steady-state discrete Kalman filter (scipy DARE,
+filterpy's stock update (tests/oracles.py), the EKF against the steady-state discrete Kalman filter (scipy DARE,
 python-control dlqe) and its consistency on simulated data (NEES / NIS), the process Jacobians
 against closed forms and finite differences, the shaping filter's validation, files and spectrum,
 and the dirty derivative's frequency response."""
@@ -19,12 +19,13 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from flexbench.arm import ArmOverrides
 from flexbench.errors import IdentificationError
-from flexbench.estimation import ContinuousDiscreteEKF, DirtyDerivative, ShapingFilter, discretize
+from flexbench.estimation import DirtyDerivative, ShapingFilter, discretize
 from flexbench.estimation.ekf import BatchEKF
 from flexbench.estimation.process import ElasticInput, ElasticProcess, RigidInput, RigidShapingProcess
 from flexbench.estimation.shaping import fast_transfer, model_psd
 from flexbench.nominal import NominalBatch, NominalModel
 
+from oracles import ContinuousDiscreteEKF
 from single_link_params import ALPHA0, ALPHA1, B_L, B_M, BETA0, C_G, J_L, J_M
 
 
@@ -170,13 +171,36 @@ def _spd(rng, n):
     return M @ M.T + 0.5 * np.eye(n)
 
 
-# -- lean update vs filterpy's stock update --------------------------------------------------------------
+# -- the controllers' EKF (BatchEKF) against filterpy's stock EKF (tests/oracles.py) ----------------------
+
+
+class Batched:
+    """A process of one episode as a BatchProcess of B = 1 (for BatchEKF)."""
+
+    def __init__(self, proc):
+        self.proc = proc
+        self.dim = proc.dim
+        self.noise_input = proc.noise_input
+        self.noise_intensity = proc.noise_intensity[None]
+
+    def derivative(self, x, u):
+        return self.proc.derivative(x[0], u)[None]
+
+    def jacobian(self, x, u):
+        return self.proc.jacobian(x[0], u)[None]
+
+
+def one_episode_ekf(proc, H, R, dt, x0, P0, jacobian_period=50):
+    """The controllers' filter (BatchEKF) on one episode."""
+    return BatchEKF(Batched(proc), H, np.asarray(R)[None], dt, np.asarray(x0)[None], np.asarray(P0)[None],
+                    jacobian_period)
 
 
 H_CASES = {
     "select-1": np.array([[1.0, 0.0, 0.0, 0.0]]),
     "select-2": np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]]),
     "select-2-unordered": np.array([[0.0, 0.0, 1.0, 0.0], [1.0, 0.0, 0.0, 0.0]]),
+    "select-3": np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]),
     "general-1": np.array([[1.0, 0.5, 0.0, -0.2]]),
     "general-2": np.array([[1.0, 0.0, 0.3, 0.0], [0.0, 2.0, 0.0, 1.0]]),
 }
@@ -184,6 +208,8 @@ H_CASES = {
 
 @pytest.mark.parametrize("case", list(H_CASES))
 def test_lean_update_equals_filterpy_stock(case):
+    """BatchEKF's update (specialised to selections, closed-form 2 x 2 inverse) equals filterpy's
+    stock Joseph-form update and the textbook Kalman update written out here."""
     H = H_CASES[case]
     rng = np.random.default_rng(len(case))
     A = rng.normal(size=(4, 4))
@@ -192,44 +218,42 @@ def test_lean_update_equals_filterpy_stock(case):
     R = _spd(rng, dz) * 1e-2
     for trial in range(3):
         x0, P0 = rng.normal(size=4), _spd(rng, 4)
-        lean = ContinuousDiscreteEKF(proc, H, R, 1e-2, x0, P0, stock_update=False)
-        stock = ContinuousDiscreteEKF(proc, H, R, 1e-2, x0, P0, stock_update=True)
+        lean = one_episode_ekf(proc, H, R, 1e-2, x0, P0)
+        stock = ContinuousDiscreteEKF(proc, H, R, 1e-2, x0, P0)
         z = rng.normal(size=dz)
-        y_lean = lean.correct(z)
+        y_lean = lean.correct(z[None])[0]
         y_stock = stock.correct(z)
-        for attr in ("x", "P", "K", "S", "y", "SI"):
-            a, b = np.atleast_2d(getattr(lean, attr)), np.atleast_2d(getattr(stock, attr))
-            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(b).max()), err_msg=attr)
-        np.testing.assert_allclose(lean.x_post, stock.x_post, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(lean.P_post, stock.P_post, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(y_lean, y_stock, rtol=1e-12, atol=1e-12)
-        assert lean.x.shape == (4, 1) and y_lean.shape == (dz,)
+        for a, b, what in ((lean.x[0], stock.x[:, 0], "x"), (lean.P[0], stock.P, "P"), (lean.K[0], stock.K, "K"),
+                           (lean.S[0], stock.S, "S"), (y_lean, y_stock, "y")):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(b).max()), err_msg=what)
+        assert lean.x.shape == (1, 4) and y_lean.shape == (dz,)
         # the textbook Kalman update, written out here
         S = H @ P0 @ H.T + R
         K = P0 @ H.T @ np.linalg.inv(S)
-        np.testing.assert_allclose(lean.x[:, 0], x0 + K @ (z - H @ x0), rtol=1e-11, atol=1e-12)
-        np.testing.assert_allclose(lean.P, (np.eye(4) - K @ H) @ P0, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(lean.x[0], x0 + K @ (z - H @ x0), rtol=1e-11, atol=1e-12)
+        np.testing.assert_allclose(lean.P[0], (np.eye(4) - K @ H) @ P0, rtol=1e-10, atol=1e-12)
 
 
 def test_lean_update_sequence_equals_stock_over_many_steps():
     proc = oscillator()
     H = np.array([[1.0, 0.0]])
     R = np.array([[1e-4]])
-    lean = ContinuousDiscreteEKF(proc, H, R, 1e-3, np.zeros(2), np.eye(2) * 0.1, jacobian_period=7)
-    stock = ContinuousDiscreteEKF(proc, H, R, 1e-3, np.zeros(2), np.eye(2) * 0.1, jacobian_period=7,
-                                  stock_update=True)
+    lean = one_episode_ekf(proc, H, R, 1e-3, np.zeros(2), np.eye(2) * 0.1, jacobian_period=7)
+    stock = ContinuousDiscreteEKF(proc, H, R, 1e-3, np.zeros(2), np.eye(2) * 0.1, jacobian_period=7)
     rng = np.random.default_rng(2)
     for _ in range(300):
         z = rng.normal(size=1) * 1e-2
-        lean.correct(z)
+        lean.correct(z[None])
         stock.correct(z)
         lean.propagate(None)
         stock.propagate(None)
-    np.testing.assert_allclose(lean.x, stock.x, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(lean.P, stock.P, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(lean.x[0], stock.x[:, 0], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(lean.P[0], stock.P, rtol=1e-9, atol=1e-15)
 
 
-def test_predict_uses_overridden_predict_x(monkeypatch):
+def test_predict_is_the_local_linearisation(monkeypatch):
+    """One predict of the controllers' filter and of the filterpy reference: x + Gamma f(x) (not
+    filterpy's linear F x + B u), F P F^T + Q, close to the true nonlinear flow."""
     def trap(*a, **k):
         raise AssertionError("predict_update must never be called")
 
@@ -238,26 +262,28 @@ def test_predict_uses_overridden_predict_x(monkeypatch):
     dt = 0.01
     x0 = np.array([1.2, -0.5])
     P0 = np.diag([0.1, 0.2])
-    ekf = ContinuousDiscreteEKF(proc, np.array([[1.0, 0.0]]), np.array([[1e-3]]), dt, x0, P0, jacobian_period=1)
+    H, R = np.array([[1.0, 0.0]]), np.array([[1e-3]])
+    ref = ContinuousDiscreteEKF(proc, H, R, dt, x0, P0, jacobian_period=1)
+    ekf = one_episode_ekf(proc, H, R, dt, x0, P0, jacobian_period=1)
     u = 0.7
+    ref.propagate(u)
     ekf.propagate(u)
     A = proc.jacobian(x0, u)
     F, Gamma, Q = discretize(A, proc.noise_input @ proc.noise_intensity @ proc.noise_input.T, dt)
-    # local linearisation: x + Gamma f(x), not filterpy's linear F x + B u
-    np.testing.assert_allclose(ekf.x[:, 0], x0 + Gamma @ proc.derivative(x0, u), rtol=1e-13)
-    assert np.abs(ekf.x[:, 0] - F @ x0).max() > 1e-3
-    np.testing.assert_allclose(ekf.P, F @ P0 @ F.T + Q, rtol=1e-12)
-    np.testing.assert_allclose(ekf.x_prior, ekf.x)
+    for x, P in ((ref.x[:, 0], ref.P), (ekf.x[0], ekf.P[0])):
+        np.testing.assert_allclose(x, x0 + Gamma @ proc.derivative(x0, u), rtol=1e-13)
+        assert np.abs(x - F @ x0).max() > 1e-3
+        np.testing.assert_allclose(P, F @ P0 @ F.T + Q, rtol=1e-12)
+    np.testing.assert_allclose(ref.x_prior, ref.x)
     # and close to the true nonlinear flow over one step (local linearisation is 2nd-order accurate)
     sol = scipy.integrate.solve_ivp(lambda t, x: proc.derivative(x, u), (0, dt), x0, rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(ekf.x[:, 0], sol.y[:, -1], atol=1e-6)
-    ekf.correct(np.array([1.19]))
+    np.testing.assert_allclose(ekf.x[0], sol.y[:, -1], atol=1e-6)
 
 
 def test_jacobian_period_holds_linearisation():
     proc = PendulumProcess()
-    ekf = ContinuousDiscreteEKF(proc, np.array([[1.0, 0.0]]), np.array([[1e-3]]), 0.01, np.array([0.3, 0.0]),
-                                np.eye(2) * 0.1, jacobian_period=3)
+    ekf = one_episode_ekf(proc, np.array([[1.0, 0.0]]), np.array([[1e-3]]), 0.01, np.array([0.3, 0.0]),
+                          np.eye(2) * 0.1, jacobian_period=3)
     Fs = []
     for _ in range(6):
         ekf.propagate(0.0)
@@ -283,22 +309,22 @@ def test_ekf_covariance_converges_to_steady_state_kalman(w, z, q, r, dt):
     np.testing.assert_allclose(P_dlqe, P_prior, rtol=1e-8)
     K_ss = P_prior @ H.T / (H @ P_prior @ H.T + R)
     P_post = P_prior - K_ss @ H @ P_prior
-    ekf = ContinuousDiscreteEKF(proc, H, R, dt, np.zeros(2), np.eye(2), jacobian_period=50)
+    ekf = one_episode_ekf(proc, H, R, dt, np.zeros(2), np.eye(2), jacobian_period=50)
     K_prev = None
     for _ in range(200000):
-        ekf.correct(np.zeros(1))
-        if K_prev is not None and np.allclose(ekf.K, K_prev, rtol=1e-13, atol=0):
+        ekf.correct(np.zeros((1, 1)))
+        if K_prev is not None and np.allclose(ekf.K[0], K_prev, rtol=1e-13, atol=0):
             break
-        K_prev = ekf.K.copy()
+        K_prev = ekf.K[0].copy()
         ekf.propagate(None)
     else:
         pytest.fail("the Riccati recursion did not settle")
     # the EKF's Q_d is the 4th-order series: agreement to its truncation (measured <= 1.8e-6)
     tol = 1e-5
-    np.testing.assert_allclose(ekf.P, P_post, rtol=tol)
-    np.testing.assert_allclose(ekf.K, K_ss, rtol=tol)
+    np.testing.assert_allclose(ekf.P[0], P_post, rtol=tol)
+    np.testing.assert_allclose(ekf.K[0], K_ss, rtol=tol)
     ekf.propagate(None)
-    np.testing.assert_allclose(ekf.P, P_prior, rtol=tol)
+    np.testing.assert_allclose(ekf.P[0], P_prior, rtol=tol)
     # dlqe's L is the predictor gain F K
     np.testing.assert_allclose(np.asarray(L), F_r @ K_ss, rtol=tol)
 
@@ -318,13 +344,13 @@ def test_ekf_is_consistent_on_simulated_data():
     for _ in range(runs):
         P0 = np.diag([1e-3, 1e-1])
         x = rng.multivariate_normal(np.zeros(2), P0)
-        ekf = ContinuousDiscreteEKF(proc, H, R, dt, np.zeros(2), P0, jacobian_period=100)
+        ekf = one_episode_ekf(proc, H, R, dt, np.zeros(2), P0, jacobian_period=100)
         for k in range(N):
             zk = H @ x + math.sqrt(r) * rng.standard_normal(1)
-            innov = ekf.correct(zk)
-            nis.append(float(innov @ np.linalg.solve(ekf.S, innov)))
-            err = x - ekf.state
-            nees.append(float(err @ np.linalg.solve(ekf.P, err)))
+            innov = ekf.correct(zk[None])[0]
+            nis.append(float(innov @ np.linalg.solve(ekf.S[0], innov)))
+            err = x - ekf.state[0]
+            nees.append(float(err @ np.linalg.solve(ekf.P[0], err)))
             ekf.propagate(None)
             x = F_r @ x + Lq @ rng.standard_normal(2)
     nees, nis = np.array(nees), np.array(nis)
@@ -372,8 +398,8 @@ class One:
 @pytest.mark.parametrize("kind", ["rigid", "stochastic", "composite-theta", "composite-theta+phi"])
 def test_batched_ekf_equals_filterpy_step_by_step(kind):
     """Three episodes with different nominal stiffness (and shaping filters, noise levels) in one
-    BatchEKF: every row equals filterpy's ExtendedKalmanFilter (ContinuousDiscreteEKF with its
-    stock update) run alone on that episode, at every predict and every update."""
+    BatchEKF: every row equals filterpy's ExtendedKalmanFilter (tests/oracles.py, filterpy's stock
+    update) run alone on that episode, at every predict and every update."""
     models = [NominalModel.build("two_link", ArmOverrides(eps=e)) for e in (0.01, 0.02, 0.006)]
     nb = NominalBatch(models)
     n, B = 2, 3
@@ -397,7 +423,7 @@ def test_batched_ekf_equals_filterpy_step_by_step(kind):
     P0 = np.stack([np.eye(dim) * 1e-3 * (b + 1) for b in range(B)])
     dt = 1e-3
     batch = BatchEKF(proc, H, R, dt, x0, P0, jacobian_period=7)
-    refs = [ContinuousDiscreteEKF(One(proc, b), H, R[b], dt, x0[b], P0[b], jacobian_period=7, stock_update=True)
+    refs = [ContinuousDiscreteEKF(One(proc, b), H, R[b], dt, x0[b], P0[b], jacobian_period=7)
             for b in range(B)]
     for k in range(60):
         z = batch.x @ H.T + rng.normal(size=(B, dz)) * 1e-3

@@ -1,10 +1,8 @@
 """The continuous-discrete extended Kalman filter of the controllers, for B episodes at once.
 
 :class:`BatchEKF` is the filter every built-in controller uses: B independent filters with a leading
-batch axis (B = 1 is one episode). :class:`ContinuousDiscreteEKF` is the same filter for one episode
-built on filterpy's ``ExtendedKalmanFilter``; it is the reference the batched filter is tested
-against, step by step (tests/test_estimation.py), and a ready filterpy-based filter for users' own
-controllers.
+batch axis (B = 1 is one episode). It is tested step by step against filterpy's
+``ExtendedKalmanFilter`` run on each episode alone (tests/oracles.py, tests/test_estimation.py).
 
 The process is continuous, ``x' = f(x, u) + G w`` with white ``w`` of intensity ``S_w``
 (``E[w(t) w(s)^T] = S_w delta(t - s)``); measurements are linear and sampled, ``z_k = H x_k + v_k``,
@@ -14,9 +12,6 @@ The process is continuous, ``x' = f(x, u) + G w`` with white ``w`` of intensity 
 processes), the covariance with ``F = exp(A dt)`` and the Van Loan ``Q_d``. ``A``, ``F``,
 ``Gamma`` and ``Q_d`` are refreshed every ``jacobian_period`` samples: they change slowly at the
 control rate, and refreshing costs several model evaluations.
-
-filterpy's own ``predict_x`` is linear; this class overrides it (never call ``predict_update``,
-which bypasses ``predict_x``; see docs/api-notes).
 """
 
 from __future__ import annotations
@@ -24,30 +19,12 @@ from __future__ import annotations
 from typing import Any, Protocol
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
 
 from ..arm import fast_index
 
-__all__ = ["Process", "BatchProcess", "AffineProcess", "BatchEKF", "ContinuousDiscreteEKF", "discretize", "selection"]
+__all__ = ["BatchProcess", "AffineProcess", "BatchEKF", "discretize", "selection"]
 
 _ADJUGATE_SIGNS = np.array([[1.0, -1.0], [-1.0, 1.0]])   # adj S of a 2 x 2 S is S[::-1, ::-1] times these
-
-
-class Process(Protocol):
-    """A continuous-time process model for :class:`ContinuousDiscreteEKF`."""
-
-    #: State dimension.
-    dim: int
-    #: Noise input matrix G, shape (dim, n_w).
-    noise_input: np.ndarray
-    #: Noise intensity S_w, shape (n_w, n_w).
-    noise_intensity: np.ndarray
-
-    def derivative(self, x: np.ndarray, u: Any) -> np.ndarray:
-        """f(x, u), shape (dim,)."""
-
-    def jacobian(self, x: np.ndarray, u: Any) -> np.ndarray:
-        """df/dx at (x, u), shape (dim, dim)."""
 
 
 class BatchProcess(Protocol):
@@ -166,107 +143,6 @@ def _discretize(A: np.ndarray, S: np.ndarray, dt: float, halvings: int, terms: i
     L3 = A @ L2 + L2 @ AT
     Q_d = S * dt + L1 * (dt**2 / 2) + L2 * (dt**3 / 6) + L3 * (dt**4 / 24)
     return E[..., :n, :n].copy(), E[..., :n, n:].copy(), 0.5 * (Q_d + np.swapaxes(Q_d, -1, -2))
-
-
-class ContinuousDiscreteEKF(ExtendedKalmanFilter):
-    """filterpy EKF with a continuous-time nonlinear process and a linear measurement.
-
-    Parameters
-    ----------
-    process : Process
-    H : ndarray, shape (dim_z, dim)
-        Measurement matrix.
-    R : ndarray, shape (dim_z, dim_z)
-        Measurement noise covariance.
-    dt : float
-        Sample period (s).
-    x0 : ndarray, shape (dim,)
-    P0 : ndarray, shape (dim, dim)
-    jacobian_period : int
-        Refresh the linearisation every this many samples.
-    stock_update : bool
-        Use filterpy's generic ``update`` instead of the specialised linear one (same result, slower).
-    """
-
-    def __init__(self, process: Process, H: np.ndarray, R: np.ndarray, dt: float, x0: np.ndarray,
-                 P0: np.ndarray, jacobian_period: int = 50, stock_update: bool = False) -> None:
-        H = np.atleast_2d(np.asarray(H, dtype=float))
-        super().__init__(dim_x=process.dim, dim_z=H.shape[0])
-        self.process = process
-        self.dt = float(dt)
-        self.H = H
-        self.R = np.atleast_2d(np.asarray(R, dtype=float))
-        self.x = np.asarray(x0, dtype=float).reshape(-1, 1)
-        self.P = np.asarray(P0, dtype=float).copy()
-        self.jacobian_period = max(1, int(jacobian_period))
-        self._S = process.noise_input @ process.noise_intensity @ process.noise_input.T
-        self._Gamma = np.eye(process.dim) * dt
-        self._count = 0
-        self._HJ = lambda x: H   # noqa: E731  (bound once: filterpy calls these every update)
-        self._Hx = lambda x: H @ x  # noqa: E731
-        self._HT = H.T.copy()
-        self.stock_update = stock_update
-        # When H only selects states (rows of the identity), index instead of multiplying.
-        rows = np.flatnonzero(H.sum(axis=0))
-        is_sel = (np.all((H == 0) | (H == 1)) and np.all(H.sum(axis=1) == 1) and len(rows) == H.shape[0]
-                  and np.all(np.argmax(H, axis=1)[:-1] < np.argmax(H, axis=1)[1:]))
-        self._sel = fast_index(np.argmax(H, axis=1)) if is_sel else None
-
-    def predict_x(self, u: Any = 0) -> None:
-        """Propagate the mean over one sample (local linearisation, see module docstring)."""
-        x = self.x[:, 0]
-        self.x = (x + self._Gamma @ self.process.derivative(x, u)).reshape(-1, 1)
-
-    def relinearize(self, u: Any) -> None:
-        """Recompute F, Gamma and Q from the process Jacobian at the current estimate."""
-        A = self.process.jacobian(self.x[:, 0], u)
-        self.F, self._Gamma, self.Q = discretize(A, self._S, self.dt)
-        self.P = 0.5 * (self.P + self.P.T)
-
-    def propagate(self, u: Any) -> None:
-        """Prior for the next sample given the input ``u`` held over this one."""
-        if self._count % self.jacobian_period == 0:
-            self.relinearize(u)
-        self._count += 1
-        self.predict(u)
-
-    def correct(self, z: np.ndarray) -> np.ndarray:
-        """Posterior given the measurement ``z``, shape (dim_z,); returns the innovation, (dim_z,).
-
-        With ``stock_update`` this is filterpy's ``update`` (Joseph form); otherwise the same update
-        specialised to a linear measurement that selects states: ``P - K S K^T`` (equal to the Joseph
-        form for the optimal gain), with no per-call Jacobian callbacks, deepcopy of z, products
-        with H or scipy inverse of a 1x1 matrix. Both set ``x, P, K, S, SI, y, x_post, P_post``
-        alike (tests/test_estimation.py checks they agree).
-        """
-        if self.stock_update:
-            self.update(z.reshape(-1, 1), self._HJ, self._Hx)
-            return self.y[:, 0]
-        P, sel = self.P, self._sel
-        if sel is None:                       # a general H
-            PHT = P @ self._HT
-            S = self.H @ PHT + self.R
-            hx = self.H @ self.x
-        else:                                 # H selects states: no products with it
-            PHT = P[:, sel]
-            S = PHT[sel] + self.R
-            hx = self.x[sel]
-        SI = 1.0 / S if S.shape == (1, 1) else np.linalg.inv(S)
-        K = PHT @ SI
-        y = z.reshape(-1, 1) - hx
-        self.x = self.x + K @ y
-        # Joseph form (I - K H) P (I - K H)^T + K R K^T, which for the optimal K equals P - K S K^T
-        # (= P - K (P H^T)^T); symmetry is restored at each relinearisation.
-        self.P = P - K @ PHT.T
-        self.K, self.S, self.SI, self.y = K, S, SI, y
-        self.x_post = self.x
-        self.P_post = self.P
-        return y[:, 0]
-
-    @property
-    def state(self) -> np.ndarray:
-        """The current estimate, shape (dim,) (a view)."""
-        return self.x[:, 0]
 
 
 class BatchEKF:
