@@ -3,8 +3,10 @@ columns aside (they differ between runs of the same seeds by design):
 
     python benchmarks/same_results.py DIR_A DIR_B
 
-Prints the rows and columns compared and how many cells differ (exit 1 if any does); used to show
-that a change of the code leaves every result as it was (docs/performance.md).
+Prints the rows and columns compared and how many cells differ (exit 1 if any does), and for each
+column that differs how many cells and the largest relative difference |a - b| / max(|a|, |b|)
+(inf: text, such as a status); used to show that a change of the code leaves every result as it was,
+or by how much it changes them (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -33,7 +35,22 @@ def main(a_dir: str, b_dir: str) -> int:
     print(f"{a_dir} vs {b_dir}: {len(a)} rows x {len(cols)} columns compared, {len(diff)} differ")
     for i, c, x, y in diff[:5]:
         print(f"  row {i + 1}, {c}: {x} vs {y}")
+    by_column: dict[str, list[float]] = {}
+    for _, c, x, y in diff:
+        by_column.setdefault(c, []).append(relative(x, y))
+    for c, rel in by_column.items():
+        print(f"  column {c}: {len(rel)} cells differ, largest relative difference {max(rel):.1e}")
     return 1 if diff else 0
+
+
+def relative(x: str, y: str) -> float:
+    """|x - y| / max(|x|, |y|) of two cells (inf for text or a value against none)."""
+    try:
+        u, v = float(x), float(y)
+    except ValueError:
+        return float("inf")
+    scale = max(abs(u), abs(v))
+    return abs(u - v) / scale if scale > 0 else 0.0
 
 
 if __name__ == "__main__":

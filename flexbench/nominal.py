@@ -47,7 +47,6 @@ class NominalModel:
         self._th_q, self._ph_q = fast_index(arm.theta_qpos), fast_index(arm.phi_qpos)
         self._th_v, self._ph_v = fast_index(arm.theta_dof), fast_index(arm.phi_dof)
         self._M = np.zeros((m.nv, m.nv))
-        self._DfDq, self._DfDv = np.zeros((m.nv, m.nv)), np.zeros((m.nv, m.nv))
         mujoco.mj_forward(m, d)
         mujoco.mj_fullM(m, d, self._M)
         #: Rotor inertia J_m (kg m^2).
@@ -64,6 +63,7 @@ class NominalModel:
         self.torque_limit = arm.torque_limit
         self._J_m_diag = np.diag(self.J_m)
         self._zeros = np.zeros(n)
+        self._batch = None   # this model as a NominalBatch of one (its Jacobians), built on first use
         self._M_ll = (self._th_v, self._th_v) if isinstance(self._th_v, slice) else np.ix_(arm.theta_dof,
                                                                                               arm.theta_dof)
         self._bind()
@@ -79,8 +79,10 @@ class NominalModel:
         self._qacc[:] = 0.0
 
     def __getstate__(self) -> dict:
-        # The views must follow the MjData through copies and pickles: drop them, rebind after.
+        # The views must follow the MjData through copies and pickles: drop them (and the batch of
+        # one, rebuilt on use), rebind after.
         state = {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+        state["_batch"] = None
         return state
 
     def __setstate__(self, state: dict) -> None:
@@ -164,49 +166,25 @@ class NominalModel:
         J_l, bias = self._link_terms(theta, theta_dot)
         return self.solve(J_l + self._J_m_diag, tau - bias - self.B_m * theta_dot)
 
-    def _inverse_jacobians(self, theta: np.ndarray, theta_dot: np.ndarray, theta_ddot: np.ndarray
-                           ) -> tuple[np.ndarray, np.ndarray]:
-        """d/d theta and d/d theta' of the link inverse dynamics f = J_l theta'' + n at (theta, theta', theta'').
-
-        MuJoCo's ``mjd_inverseFD`` (forward differences in C). The rotors are tied to their carrier
-        (phi = theta), so d/d theta_j is the sum of the theta_j and phi_j columns.
-        """
-        m, d = self.model, self._data
-        self._set(theta, theta_dot, theta_ddot)
-        integrator = m.opt.integrator
-        m.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER   # mjd_inverseFD refuses RK4; no step is taken
-        try:
-            mujoco.mjd_inverseFD(m, d, 1e-7, 0, self._DfDq, self._DfDv, None, None, None, None, None)
-        finally:
-            m.opt.integrator = integrator
-        th, ph = self.arm.theta_dof, self.arm.phi_dof
-        Fq, Fv = self._DfDq.T, self._DfDv.T          # MuJoCo's outputs are transposed
-        return Fq[np.ix_(th, th)] + Fq[np.ix_(th, ph)], Fv[np.ix_(th, th)]
+    def _one(self) -> "NominalBatch":
+        """This model as a batch of one (built on first use): its Jacobians are the batch's, one
+        finite-difference scheme for every caller."""
+        if self._batch is None:
+            self._batch = NominalBatch([self])
+        return self._batch
 
     def rigid_acceleration_jacobian(self, theta: np.ndarray, theta_dot: np.ndarray, tau: np.ndarray
                                     ) -> np.ndarray:
-        """d theta''/d(theta, theta') of the rigid model at fixed ``tau``.
-
-        ``a = (J_l + J_m)^-1 (tau - n - B_m theta')``, so ``da/dx = -(J_l + J_m)^-1 (df/dx + [0, B_m])``
-        with ``f = J_l a + n`` differentiated at the acceleration ``a`` itself.
-
-        Returns
-        -------
-        ndarray, shape (n, 2n)
-            Columns ``[d/d theta, d/d theta']`` (1/s^2 and 1/s).
-        """
-        a = self.rigid_acceleration(theta, theta_dot, tau)
-        J = self.link_inertia(theta) + self._J_m_diag
-        dq, dv = self._inverse_jacobians(theta, theta_dot, a)
-        return -np.linalg.solve(J, np.hstack([dq, dv + np.diag(self.B_m)]))
+        """d theta''/d(theta, theta') of the rigid model at fixed ``tau``, shape (n, 2n): columns
+        ``[d/d theta, d/d theta']`` (1/s^2 and 1/s); :meth:`NominalBatch.rigid_acceleration_jacobian`
+        (central differences) of this model alone."""
+        return self._one().rigid_acceleration_jacobian(theta[None], theta_dot[None], tau[None])[0]
 
     def link_acceleration_jacobian(self, theta: np.ndarray, theta_dot: np.ndarray, psi: np.ndarray
                                    ) -> np.ndarray:
-        """d theta''/d(theta, theta') of the links at fixed elastic torque ``psi``, shape (n, 2n)."""
-        a = self.link_acceleration(theta, theta_dot, psi)
-        J_l = self.link_inertia(theta)
-        dq, dv = self._inverse_jacobians(theta, theta_dot, a)
-        return -np.linalg.solve(J_l, np.hstack([dq, dv]))
+        """d theta''/d(theta, theta') of the links at fixed elastic torque ``psi``, shape (n, 2n);
+        :meth:`NominalBatch.link_acceleration_jacobian` of this model alone."""
+        return self._one().link_acceleration_jacobian(theta[None], theta_dot[None], psi[None])[0]
 
     def fast_subsystem(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The fast (elastic) subsystem (11) in the coordinates xi = J_l^-1 psi_f, at ``theta``.

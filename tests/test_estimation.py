@@ -486,6 +486,21 @@ def test_rigid_shaping_jacobian_single_link_closed_form(single, theta, theta_dot
     assert f2[1] == pytest.approx(7.2, rel=1e-14)
 
 
+@pytest.mark.parametrize("theta,theta_dot,tau", [(0.0, 0.0, 0.0), (0.3, 0.0, 1.4), (0.7, -1.3, 2.0),
+                                                 (2.5, 0.4, -5.0), (-1.9, 3.0, 10.0)])
+def test_nominal_rigid_jacobian_is_the_batch_scheme_and_the_closed_form(single, two, theta, theta_dot, tau):
+    """One finite-difference scheme: NominalModel's Jacobian (the identification's) is NominalBatch's,
+    and on the single link it is the closed form da/d(theta, theta') = [ALPHA1 cos theta, ALPHA0]
+    (measured <= 4e-11; MuJoCo's forward differences, the scheme before, were off by up to 1.6e-8)."""
+    J = single.rigid_acceleration_jacobian(np.array([theta]), np.array([theta_dot]), np.array([tau]))
+    np.testing.assert_allclose(J[0], [ALPHA1 * math.cos(theta), ALPHA0], rtol=0, atol=2e-10)
+    x = np.array([theta, -0.5 * theta]), np.array([theta_dot, 1.0]), np.array([tau, -tau])
+    np.testing.assert_array_equal(two.rigid_acceleration_jacobian(*x),
+                                  NominalBatch([two]).rigid_acceleration_jacobian(*(v[None] for v in x))[0])
+    np.testing.assert_array_equal(two.link_acceleration_jacobian(*x),
+                                  NominalBatch([two]).link_acceleration_jacobian(*(v[None] for v in x))[0])
+
+
 def test_rigid_process_without_shaping(single):
     proc = One(RigidShapingProcess(NominalBatch([single]), None, 2e-3))
     assert proc.dim == 2
