@@ -22,8 +22,7 @@ from .results import RESULT_METRICS, format_value, provenance, save_series
 from .scenario import ControllerSpec, Scenario, Suite, episode_seeds
 
 __all__ = ["Task", "TaskResult", "BatchTask", "ModesTask", "IdentifyTask", "run_task", "run_batch_task", "modes_task",
-           "identify_task",
-           "make_batches", "tasks_of", "scenario_columns", "crash_row", "spec_identifies", "work",
+           "identify_task", "make_batches", "tasks_of", "scenario_columns", "crash_row", "spec_identifies", "work",
            "MODES_SETTLE", "MAX_BATCH_STEPS"]
 
 
