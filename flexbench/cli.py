@@ -264,37 +264,51 @@ def _fit(text: str, width: int = _LIST_WIDTH) -> str:
     return text if len(text) <= width else text[:width - 1] + "\u2026"
 
 
-class _Progress:
-    """A progress bar on a terminal, plain periodic lines otherwise (CI logs)."""
+def _rate_text(rate: float) -> str:
+    return f"{rate / 1e6:.2g}M" if rate >= 1e6 else f"{rate / 1e3:.3g}k" if rate >= 1e3 else f"{rate:.3g}"
 
-    def __init__(self, stream=None, every: float = 10.0) -> None:
+
+class _Progress:
+    """A progress bar on a terminal, plain periodic lines otherwise (CI logs): episodes finished and,
+    when the runner gives them, episode-steps done (they move while a batch runs), the rate and the ETA."""
+
+    def __init__(self, stream=None, every: float = 5.0) -> None:
         self.stream = stream if stream is not None else sys.stderr
         self.tty = self.stream.isatty()
         self.every = every
         self.t0 = time.monotonic()
         self.last = -1e9
-        self.start_done: int | None = None
+        self.start: tuple[int, int] | None = None
 
-    def __call__(self, done: int, total: int, failures: int, running: tuple[int, float] = (0, 0.0)) -> None:
+    def __call__(self, done: int, total: int, failures: int, running: tuple[int, float] = (0, 0.0),
+                 steps: tuple[int, int] | None = None) -> None:
         now = time.monotonic()
-        if self.start_done is None:
-            self.start_done = done
-        ran = done - self.start_done
+        # progress by episode-steps when known (an episode's share of the work), else by episodes
+        at, of = steps if steps is not None and steps[1] else (done, total)
+        if self.start is None:
+            self.start = (at, done)
+        ran = at - self.start[0]
         rate = ran / (now - self.t0) if now > self.t0 and ran else 0.0
-        eta = (total - done) / rate if rate else float("nan")
+        eta = (of - at) / rate if rate else float("nan")
         eta_s = f"{eta:,.0f} s" if eta == eta else "?"
         n_run, oldest = running
         flight = f", {n_run} running" + (f" (longest {oldest:,.0f} s)" if oldest >= 5 else "") if n_run else ""
+        work = f"{done}/{total} episodes"
+        if steps is not None and steps[1]:
+            work += f", {at:,}/{of:,} episode-steps" + (f" ({_rate_text(rate)}/s)" if rate else "")
+        elif rate:
+            work += f" ({rate:.3g}/s)"
+        finished = done == total
         if self.tty:
             width = 30
-            fill = int(width * done / max(total, 1))
-            self.stream.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {done}/{total} episodes, "
-                              f"{failures} failed{flight}, ETA {eta_s}   ")
-            if done == total:
+            fill = int(width * at / max(of, 1))
+            self.stream.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {work}, {failures} failed{flight}, "
+                              f"ETA {eta_s}\033[K")
+            if finished:
                 self.stream.write("\n")
             self.stream.flush()
-        elif now - self.last >= self.every or done == total:
-            self.stream.write(f"progress: {done}/{total} episodes, {failures} failed{flight}, ETA {eta_s}\n")
+        elif now - self.last >= self.every or finished:
+            self.stream.write(f"progress: {work}, {failures} failed{flight}, ETA {eta_s}\n")
             self.stream.flush()
             self.last = now
 
@@ -404,12 +418,23 @@ class _TuneProgress:
         self.tty = self.stream.isatty()
         self.every = every
         self.last = -1e9
+        self.batch_start: tuple[int, float, int] | None = None    # (batch, time, steps) when it was first seen
+
+    def _rate(self, p, now: float) -> str:
+        """The batch's episode-steps per second and the time it has left, once they are known."""
+        if self.batch_start is None or self.batch_start[0] != p.batch:
+            self.batch_start = (p.batch, now, p.steps[0])
+        _, t0, s0 = self.batch_start
+        rate = (p.steps[0] - s0) / (now - t0) if now > t0 else 0.0
+        return f" ({_rate_text(rate)}/s, batch ETA {(p.steps[1] - p.steps[0]) / rate:,.0f} s)" if rate > 0 else ""
 
     def __call__(self, p) -> None:
         now = time.monotonic()
         each = ", ".join(f"{c} {d}/{p.trials}" + (f" (best {b:.4g})" if b == b else "")
                          for c, d, b in zip(p.controllers, p.done, p.best))
         ep = f"; batch {p.batch}/{p.n_batches}: {p.episodes[0]}/{p.episodes[1]} episodes" if p.episodes[1] else ""
+        if p.episodes[1] and p.steps[1]:
+            ep += f", {p.steps[0]:,}/{p.steps[1]:,} episode-steps" + self._rate(p, now)
         line = f"tune: {each}{ep}"
         finished = all(d >= p.trials for d in p.done)
         if self.tty:

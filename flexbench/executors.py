@@ -28,10 +28,11 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from . import stepcount
 from .errors import FlexbenchError, ScenarioError
 
 __all__ = ["DEFAULT_BATCH", "Executor", "SerialExecutor", "ProcessExecutor", "RayExecutor", "WorkerCrash", "make_executor",
-           "EXECUTORS"]
+           "EXECUTORS", "pool_context", "worker_pool"]
 
 EXECUTORS = ("process", "serial", "ray")
 #: Default episodes per unit of work (``--batch``, :func:`flexbench.tasks.make_batches`); the
@@ -56,6 +57,11 @@ class Executor(Protocol):
 
     def running(self) -> tuple[int, float]:
         """``(tasks running now, seconds the oldest of them has run)``."""
+        ...
+
+    def steps(self) -> int | None:
+        """Episode-steps its workers have counted so far (:mod:`flexbench.stepcount`), or None when
+        it cannot tell (then only finished tasks show progress)."""
         ...
 
     def close(self) -> None:
@@ -121,7 +127,9 @@ def limit_blas_threads(n: int = 1) -> int:
     return done
 
 
-def _worker_init(parent_pid: int) -> None:
+def _worker_init(parent_pid: int, counter=None) -> None:
+    # Episode-steps done, for the parent's progress display (flexbench.stepcount).
+    stepcount.share(counter)
     # One thread per worker: the cores are the pool's, not BLAS's.
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
@@ -146,29 +154,45 @@ def _alive(pid: int) -> bool:
     return True
 
 
-class ProcessExecutor:
-    """A local process pool of ``jobs`` workers (one worker isolates episodes from the run too).
+def pool_context():
+    """The multiprocessing context of a local pool: ``fork`` when this process runs a single thread
+    (workers start at once, with the modules already imported), else a fork server (``spawn`` off
+    POSIX): forking a process with threads is unsafe."""
+    if os.name != "posix":
+        return multiprocessing.get_context("spawn")
+    return multiprocessing.get_context("fork" if threading.active_count() == 1 else "forkserver")
 
-    Workers are forked when this process runs a single thread (they start at once, with the modules
-    already imported), else started by a fork server (``spawn`` off POSIX): forking a process with
-    threads is unsafe.
-    """
+
+def worker_pool(workers: int, ctx=None, counter=None) -> cf.ProcessPoolExecutor:
+    """A pool of ``workers`` processes set up as the process executor's are: one BLAS thread each,
+    the user's Ctrl-C left to this process, ended when this process dies; ``counter``: a
+    ``ctx.Value("q")`` that the workers add their episode-steps to (:func:`flexbench.stepcount.share`)."""
+    return cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx or pool_context(), initializer=_worker_init,
+                                  initargs=(os.getpid(), counter))
+
+
+class ProcessExecutor:
+    """A local process pool of ``jobs`` workers (one worker isolates episodes from the run too),
+    started as :func:`pool_context` says."""
+
+    #: Seconds without a finished task after which :meth:`run` yields a heartbeat ``(None, None)``.
+    heartbeat = 0.5
 
     def __init__(self, jobs: int) -> None:
         self.jobs = max(1, int(jobs))
-        if os.name != "posix":
-            method = "spawn"
-        else:
-            method = "fork" if threading.active_count() == 1 else "forkserver"
-        self._ctx = multiprocessing.get_context(method)
+        self._ctx = pool_context()
+        self._counter = self._ctx.Value("q", 0)      # episode-steps of every pool of this executor
         self._pool: cf.ProcessPoolExecutor | None = None
         self._window = 4 * self.jobs            # tasks submitted ahead of the results
         self._in_flight: dict[cf.Future, Any] = {}
         self._since: dict[cf.Future, float] = {}
 
     def _new_pool(self, workers: int) -> cf.ProcessPoolExecutor:
-        return cf.ProcessPoolExecutor(max_workers=workers, mp_context=self._ctx, initializer=_worker_init,
-                                      initargs=(os.getpid(),))
+        return worker_pool(workers, self._ctx, self._counter)
+
+    def steps(self) -> int:
+        with self._counter.get_lock():
+            return self._counter.value
 
     def running(self) -> tuple[int, float]:
         now = time.monotonic()
@@ -199,9 +223,9 @@ class ProcessExecutor:
                             break
                     if broken:
                         break
-                    done, _ = cf.wait(in_flight, timeout=1.0, return_when=cf.FIRST_COMPLETED)
+                    done, _ = cf.wait(in_flight, timeout=self.heartbeat, return_when=cf.FIRST_COMPLETED)
                     if not done:
-                        yield None, None          # a heartbeat: nothing finished this second
+                        yield None, None          # a heartbeat: nothing finished for a while
                     for fut in done:
                         t = in_flight.pop(fut)
                         self._since.pop(fut, None)
@@ -322,6 +346,9 @@ class RayExecutor:
 
     def running(self) -> tuple[int, float]:
         return min(len(self._refs), self.jobs), 0.0
+
+    def steps(self) -> None:
+        return None                 # remote workers count for themselves only
 
     def run(self, fn, tasks):
         ray = self._ray

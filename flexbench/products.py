@@ -37,10 +37,20 @@ def save_identification(out: Path, scenario: Scenario, shaping: dict) -> Path:
 
 
 def finish_run(suite: Suite, out: Path, rows: list[dict], *, record: bool, report: bool, decimate: int = 1,
-            modes: dict | None = None) -> None:
-    """The recording and the report of a finished run; ``modes``: the eigenvalues of a ``paper``
-    report."""
+            modes: dict | None = None, jobs: int | None = None, identification=None) -> None:
+    """The report and the recording of a finished run; ``modes``: the eigenvalues of a ``paper``
+    report, ``identification``: its first scenario's IdentificationResult if the run has it (see
+    :func:`paper_analysis`); ``jobs``: worker processes that save the report's figures (default: the
+    machine's cores)."""
     episodes = representative_series(out, rows)
+    # The report first: its figures are saved by forked workers, before the recording's native
+    # threads exist in this process.
+    if report:
+        from .report import write_report
+
+        if suite.report == "paper":
+            paper_analysis(suite, out, modes, identification)
+        write_report(out, suite=suite, rows=rows, episodes=episodes, jobs=jobs)
     if record:
         from .recording import ViewOptions, write_recording
 
@@ -50,15 +60,9 @@ def finish_run(suite: Suite, out: Path, rows: list[dict], *, record: bool, repor
         write_recording(out / f"{suite.name}.rrd", suite.name, episodes, arms,
                         scenario_order=[s.name for s in suite.scenarios], decimate=decimate,
                         view=ViewOptions(always_shown=mine))
-    if report:
-        from .report import write_report
-
-        if suite.report == "paper":
-            paper_analysis(suite, out, modes)
-        write_report(out, suite=suite, rows=rows, episodes=episodes)
 
 
-def paper_analysis(suite: Suite, out: Path, modes: dict) -> dict:
+def paper_analysis(suite: Suite, out: Path, modes: dict, identification=None) -> dict:
     """The physics behind the ``paper`` report, computed at run time (``flexbench report`` only reads it).
 
     * The closed-loop eigenvalues at rest of every controller in every scenario
@@ -69,8 +73,9 @@ def paper_analysis(suite: Suite, out: Path, modes: dict) -> dict:
       (:mod:`flexbench.report.identification`); the other scenarios' shaping-filter records get the
       same ``_meta`` with units.
 
-    ``modes``: the eigenvalues, computed by the runner on its workers. Written to
-    ``analysis.json``; returns its content.
+    ``modes``: the eigenvalues, computed by the runner on its workers; ``identification``: the first
+    scenario's IdentificationResult from the run's identification phase (the same experiment, which
+    is run here when it is None). Written to ``analysis.json``; returns its content.
     """
     import re
 
@@ -81,7 +86,7 @@ def paper_analysis(suite: Suite, out: Path, modes: dict) -> dict:
     if any(spec_identifies(c) for c in suite.controllers):
         first = suite.scenarios[0]
         try:
-            result = runtime_for(first).identification()
+            result = identification if identification is not None else runtime_for(first).identification()
         except FlexbenchError as exc:
             analysis["identification"] = {"scenario": first.name, "error": str(exc)}
         else:

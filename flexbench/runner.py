@@ -18,7 +18,9 @@ stops the run before any episode runs.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import json
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -34,7 +36,8 @@ from .provenance import explain_mismatch, suite_hash, suite_inputs
 from .results import Journal, file_stem, load_series, provenance, save_series, series_name, write_snapshots
 from .rundir import RunDir
 from .scenario import Suite
-from .tasks import BatchTask, ModesTask, Task, crash_row, make_batches, modes_task, spec_identifies, tasks_of, work
+from .tasks import (BatchTask, ModesTask, Task, crash_row, make_batches, modes_task, planned_steps, spec_identifies,
+                    tasks_of, work)
 
 __all__ = ["run_suite", "evaluate_suite", "identify_suite", "planned_files", "SuiteRun", "check_output_dir",
            "DEFAULT_BATCH", "write_scenario_recording"]
@@ -86,6 +89,44 @@ def _loop_modes(suite: Suite, ex, shaping: dict[int, dict]) -> dict[str, dict[st
             done[job.scenario_index, job.controller_index] = res
     return {s.name: {c.name: done[si, ci] if (si, ci) in done else modes_task(ModesTask(suite, si, ci, shaping.get(si)))
                      for ci, c in enumerate(suite.controllers)} for si, s in enumerate(suite.scenarios)}
+
+
+class _Steps:
+    """Episode-steps done of a run's episodes, for its progress display: those of the finished
+    episodes, and what the executor's workers counted of the running ones (:mod:`flexbench.stepcount`)."""
+
+    def __init__(self, ex, tasks: list[Task], finished: int = 0) -> None:
+        self.ex = ex
+        self.total = sum(planned_steps(t) for t in tasks)
+        self.finished = self.base = finished
+        self.start = ex.steps()
+
+    def finish(self, task: Task) -> None:
+        self.finished += planned_steps(task)
+
+    def value(self) -> tuple[int, int]:
+        """``(done, total)``; the workers' count is never less than the finished episodes' steps."""
+        counted = self.ex.steps()
+        live = self.finished if counted is None or self.start is None else self.base + counted - self.start
+        return min(max(live, self.finished), self.total), self.total
+
+
+def _reporter(progress: Callable[..., None] | None, ex, steps: _Steps):
+    """``report(done, total, failures)`` calling ``progress`` with the executor's running tasks and,
+    when it takes them (a ``steps`` argument or ``**kwargs``), the episode-steps ``steps=(done, total)``."""
+    if progress is None:
+        return lambda done, total, failures: None
+    try:
+        params = inspect.signature(progress).parameters.values()
+        takes = any(p.kind is p.VAR_KEYWORD or p.name == "steps" for p in params)
+    except (TypeError, ValueError):     # a callable without a signature
+        takes = False
+
+    def report(done: int, total: int, failures: int) -> None:
+        extra = {"steps": steps.value()} if takes else {}
+        progress(done, total, failures, running=ex.running(), **extra)
+
+    return report
 
 
 def check_output_dir(out: Path) -> Path:
@@ -142,6 +183,9 @@ def run_suite(suite: Suite, out: Path, *, jobs: int = 1, executor: str = "proces
     resume : bool
         Keep the finished episodes of an earlier run in ``out`` (same suite hash) and run the rest.
     progress : callable ``(done, total, failures, running=(n, oldest_s))``, optional
+        Called as episodes finish and now and then while they run; a callable that takes a ``steps``
+        argument (or ``**kwargs``) also gets ``steps=(done, total)``, the episode-steps done of the
+        run's episodes, which moves while a batch runs.
     decimate : int
         Keep every k-th sample of the time series in the Rerun recording (metrics use all samples).
     episode_timeout : float, optional
@@ -174,7 +218,9 @@ def run_suite(suite: Suite, out: Path, *, jobs: int = 1, executor: str = "proces
         modes = None
         try:
             ex = make_executor(executor, jobs, address)
-            shaping = identify_suite(suite, ex, progress)
+            # the paper report shows the first scenario's identification: kept from its experiment here
+            whole = {0: None} if report and suite.report == "paper" else {}
+            shaping = identify_suite(suite, ex, progress, whole)
             if not resume:
                 rundir.clear()
             journal = Journal(out / "episodes.jsonl", suite.name, shash, resume, keys=keys,
@@ -203,7 +249,8 @@ def run_suite(suite: Suite, out: Path, *, jobs: int = 1, executor: str = "proces
                                f"--resume {out}")
         if record or report:
             with rundir.track(".", "figures", "identification"):
-                finish_run(suite, out, rows, record=record, report=report, decimate=decimate, modes=modes)
+                finish_run(suite, out, rows, record=record, report=report, decimate=decimate, modes=modes,
+                           jobs=min(jobs, os.cpu_count() or 1), identification=whole.get(0))
         return SuiteRun(out, rows, n_run)
 
 
@@ -214,7 +261,8 @@ def evaluate_suite(suite: Suite, *, jobs: int = 1, executor: str = "process", ad
 
     The same episodes, rows and determinism as :func:`run_suite` (identification first, every
     executor, crash isolation, time limits), without the series, journal, report or recording: for
-    tools that evaluate many suites, such as the tuner. ``progress(done, total, failures, running=...)``;
+    tools that evaluate many suites, such as the tuner. ``progress(done, total, failures, running=...)``
+    (and ``steps=(done, total)`` as for :func:`run_suite`);
     ``batch`` as for :func:`run_suite`.
     """
     _check_batch(batch)
@@ -229,13 +277,15 @@ def evaluate_suite(suite: Suite, *, jobs: int = 1, executor: str = "process", ad
         shaping = identify_suite(suite, ex, progress)
         tasks = [dataclasses.replace(t, shaping=shaping.get(t.scenario_index)) for t in tasks]
         failures = 0
+        steps = _Steps(ex, tasks)
+        report = _reporter(progress, ex, steps)
         for task, res in _run_units(ex, make_batches(tasks, batch)):
             if task is not None:
                 row = crash_row(task, res.message) if isinstance(res, WorkerCrash) else res.row
                 rows[task.key] = row
                 failures += row["status"] != "ok"
-            if progress:
-                progress(len(rows), len(tasks), failures, running=ex.running())
+                steps.finish(task)
+            report(len(rows), len(tasks), failures)
     finally:
         ex.close()
     return sorted(rows.values(), key=lambda r: order[(r["scenario"], r["controller"], r["seed_index"])])
@@ -246,12 +296,16 @@ def _check_batch(batch: int) -> None:
         raise ScenarioError(f"--batch {batch!r}: must be a whole number of episodes >= 1")
 
 
-def identify_suite(suite: Suite, ex, progress) -> dict[int, dict]:
+def identify_suite(suite: Suite, ex, progress, whole: dict[int, Any] | None = None) -> dict[int, dict]:
     """Run the identification experiment of every scenario that a controller needs it for, before any
-    episode; a scenario whose experiment fails stops the run here (IdentificationError naming it)."""
+    episode; a scenario whose experiment fails stops the run here (IdentificationError naming it).
+    Returns each scenario's shaping filter (as a dict) by index; ``whole``: for each scenario index
+    among its keys, the whole IdentificationResult (with its spectra) is put there (Figs. 2 and 3 of
+    the ``paper`` report, so that the parent does not run the experiment again)."""
     if not any(spec_identifies(c) for c in suite.controllers):
         return {}
-    jobs = [(suite, i) for i in range(len(suite.scenarios))]
+    keep = whole if whole is not None else {}
+    jobs = [(suite, i, i in keep) for i in range(len(suite.scenarios))]
     shaping: dict[int, dict] = {}
     for job, res in ex.run(work, jobs):
         if job is None:
@@ -259,7 +313,9 @@ def identify_suite(suite: Suite, ex, progress) -> dict[int, dict]:
         if isinstance(res, WorkerCrash):
             raise IdentificationError(f"scenario {suite.scenarios[job[1]].name!r}: the identification experiment "
                                       f"failed: {res.message}")
-        i, sf, message = res
+        i, sf, message, *result = res
+        if result:
+            keep[i] = result[0]
         if sf is None:
             raise IdentificationError(f"scenario {suite.scenarios[i].name!r}: the identification experiment "
                                       f"cannot succeed: {message}")
@@ -303,10 +359,11 @@ def _run_episodes(suite, out, all_tasks, journal, ex, executor, shaping, progres
 
     total, done = len(all_tasks), len(all_tasks) - len(todo)
     failures = sum(1 for r in journal.rows.values() if r.get("status") != "ok")
+    steps = _Steps(ex, all_tasks, finished=sum(planned_steps(t) for t in all_tasks if t.key in journal))
+    report = _reporter(progress, ex, steps)
 
     def report_progress() -> None:
-        if progress:
-            progress(done, total, failures, running=ex.running())
+        report(done, total, failures)
 
     report_progress()
     last = time.monotonic()
@@ -327,6 +384,7 @@ def _run_episodes(suite, out, all_tasks, journal, ex, executor, shaping, progres
                 if res.episode is not None:
                     save_series(out, res.episode, task.seed_index)
             journal.append(row)
+            steps.finish(task)
             done += 1
             failures += row["status"] != "ok"
             report_progress()

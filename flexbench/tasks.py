@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from . import stepcount
 from .controllers.base import make_controller
 from .episode import Episode
 from .errors import FlexbenchError
@@ -21,7 +22,7 @@ from .results import RESULT_METRICS, format_value, provenance, save_series
 from .scenario import ControllerSpec, Scenario, Suite, episode_seeds
 
 __all__ = ["Task", "TaskResult", "BatchTask", "ModesTask", "run_task", "run_batch_task", "modes_task", "identify_task",
-           "make_batches", "tasks_of", "scenario_columns", "crash_row", "spec_identifies", "work",
+           "make_batches", "tasks_of", "scenario_columns", "crash_row", "spec_identifies", "work", "planned_steps",
            "MODES_SETTLE", "MAX_BATCH_STEPS"]
 
 
@@ -202,14 +203,16 @@ def make_batches(tasks: list[Task], batch: int) -> list[Task | BatchTask]:
     return [u if isinstance(u, Task) else u[0] if len(u) == 1 else BatchTask(tuple(u)) for u in units]
 
 
-def identify_task(job: tuple[Suite, int]) -> tuple[int, dict | None, str]:
+def identify_task(job: tuple) -> tuple:
     """Identify the plant of scenario ``job[1]`` (a worker function): ``(index, shaping filter as a
-    dict or None, the error message if the experiment failed)``."""
-    suite, i = job
+    dict or None, the error message if the experiment failed)``; with a third item ``True`` in
+    ``job``, also the whole :class:`~flexbench.identify.IdentificationResult` (its spectra too), or None."""
+    suite, i, *whole = job
     try:
-        return i, runtime_for(suite.scenarios[i]).identification().shaping.to_dict(), ""
+        result = runtime_for(suite.scenarios[i]).identification()
     except FlexbenchError as exc:
-        return i, None, str(exc)
+        return (i, None, str(exc)) + ((None,) if any(whole) else ())
+    return (i, result.shaping.to_dict(), "") + ((result,) if any(whole) else ())
 
 
 def spec_identifies(spec: ControllerSpec) -> bool:
@@ -240,14 +243,21 @@ def modes_task(task: ModesTask) -> dict:
                       settle=MODES_SETTLE).to_json()
 
 
-def work(item: Task | BatchTask | ModesTask | tuple[Suite, int]):
+def work(item: Task | BatchTask | ModesTask | tuple):
     """The worker function: an episode (a Task), a batch of them (a BatchTask), an eigenvalue analysis
-    (a ModesTask) or an identification experiment (suite, scenario)."""
+    (a ModesTask) or an identification experiment (suite, scenario[, whole])."""
     if isinstance(item, tuple):
         return identify_task(item)
     if isinstance(item, ModesTask):
         return modes_task(item)
-    return run_batch_task(item) if isinstance(item, BatchTask) else run_task(item)
+    with stepcount.unit(planned_steps(item)):
+        return run_batch_task(item) if isinstance(item, BatchTask) else run_task(item)
+
+
+def planned_steps(item: Task | BatchTask) -> int:
+    """The episode-steps of a unit of work, if each of its episodes runs to the end."""
+    tasks = item.tasks if isinstance(item, BatchTask) else (item,)
+    return sum(t.suite.scenarios[t.scenario_index].n_steps for t in tasks)
 
 
 def crash_row(task: Task, message: str) -> dict:

@@ -113,8 +113,11 @@ def save(drawn: Drawn, fig_dir: Path) -> list[Path]:
                 path = fig_dir / f"{drawn.name}.{ext}"
                 atomic_write(path, buf.getvalue())
                 paths.append(path)
-                # The layout is settled by the first format; the others reuse it (a third of the time).
-                drawn.figure.set_layout_engine("none")
+                # The layout is settled by the first format; the others reuse it. No layout engine at
+                # all, not even matplotlib's placeholder for "none": with one, every format draws the
+                # figure twice (once to lay it out). The same bytes in half the time.
+                with plt.rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
+                    drawn.figure.set_layout_engine(None)
         finally:
             plt.close(drawn.figure)
     return paths

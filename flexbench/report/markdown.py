@@ -58,22 +58,31 @@ def metrics_table(aggs: Sequence[dict], scenario: str) -> str:
 
 
 class _Report:
-    """The lines of report.md, and the figures it links, drawn and saved as they are added."""
+    """The lines of report.md, and the figures it links: drawn as they are added, saved together
+    (:func:`flexbench.report.saving.save_all`, in parallel) when :meth:`flush` is called."""
 
-    def __init__(self, out: Path) -> None:
+    #: Figures drawn and not yet saved at most (each holds its data until it is saved).
+    PENDING = 32
+
+    def __init__(self, out: Path, jobs: int | None = None) -> None:
         self.out = out
         self.fig_dir = out / "figures"
+        self.jobs = jobs
         self.lines: list[str] = []
+        self._pending: list[tuple[int, str, object]] = []      # (index in lines, label, Drawn)
 
     def add(self, *lines: str) -> None:
         self.lines.extend(lines)
 
+    def _missing_line(self, label: str, reason: str) -> str:
+        return f"*{label}: not drawn — {reason}.*\n"
+
     def missing(self, label: str, reason: str) -> None:
         """State in the report that figure ``label`` is not drawn, and why."""
-        self.add(f"*{label}: not drawn — {reason}.*", "")
+        self.add(self._missing_line(label, reason))
 
     def figure(self, label: str, draw: Callable[[], object]) -> None:
-        """Draw, save and link a figure with its caption, or state why it is not there.
+        """Draw and link a figure with its caption (saved by :meth:`flush`), or state why it is not there.
 
         Parameters
         ----------
@@ -82,11 +91,10 @@ class _Report:
         draw : callable () -> Drawn
             Raises :class:`MissingInput` when its input is missing or unreadable.
         """
-        from .figures import FORMATS, save
+        from .figures import FORMATS
 
         try:
             drawn = draw()
-            save(drawn, self.fig_dir)
         except FlexbenchError:
             raise
         except MissingInput as exc:
@@ -97,7 +105,23 @@ class _Report:
             return
         stem = f"figures/{drawn.name}"
         others = ", ".join(f"[{ext.upper()}]({stem}.{ext})" for ext in FORMATS[1:])
-        self.add(f"![{label}]({stem}.png)", "", f"*{label}.* {drawn.caption} ({others})", "")
+        self._pending.append((len(self.lines), label, drawn))
+        self.add(f"![{label}]({stem}.png)\n\n*{label}.* {drawn.caption} ({others})\n")
+        if len(self._pending) >= self.PENDING:
+            self.flush()
+
+    def flush(self) -> None:
+        """Save the figures drawn since the last flush; a figure whose saving failed is stated instead."""
+        from .saving import save_all
+
+        pending, self._pending = self._pending, []
+        if not pending:
+            return
+        for (i, label, _), res in zip(pending, save_all([d for _, _, d in pending], self.fig_dir, self.jobs)):
+            if isinstance(res, FlexbenchError):
+                raise res
+            if isinstance(res, Exception):
+                self.lines[i] = self._missing_line(label, f"drawing failed ({type(res).__name__}: {res})")
 
 
 def _episodes_of(episodes: Sequence, scenario: str, controllers: Sequence[str]) -> list:
@@ -187,8 +211,8 @@ def _growing(rows: Sequence[dict], entries: dict) -> list[str]:
     return out
 
 
-def write_report(out: Path, *, suite=None, rows: Sequence[dict] | None = None, episodes: Sequence | None = None
-                 ) -> Path:
+def write_report(out: Path, *, suite=None, rows: Sequence[dict] | None = None, episodes: Sequence | None = None,
+                 jobs: int | None = None) -> Path:
     """Write ``out/report.md`` and the figures it links (``out/figures/*.png|svg|pdf``).
 
     Parameters
@@ -200,6 +224,8 @@ def write_report(out: Path, *, suite=None, rows: Sequence[dict] | None = None, e
     rows, episodes : optional
         The results rows and stored episodes when the caller has them already; read from ``out``
         otherwise.
+    jobs : int, optional
+        Worker processes that save the figures (default: the machine's cores; 1: in this process).
 
     Returns
     -------
@@ -214,7 +240,7 @@ def write_report(out: Path, *, suite=None, rows: Sequence[dict] | None = None, e
     aggs = aggregate(rows)
     scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
     title = meta.get("suite", out.name)
-    rep = _Report(out)
+    rep = _Report(out, jobs)
     rep.add(f"# flexbench report: {title}", "")
     if meta.get("description"):
         rep.add(meta["description"], "")
@@ -249,6 +275,7 @@ def write_report(out: Path, *, suite=None, rows: Sequence[dict] | None = None, e
         _scenario_section(rep, s, rows, aggs, episodes, meta, analysis, figures_per_scenario)
     rep.add("Metrics: docs/results.md. Mean over the finished episodes, ± the 95 % confidence half-width "
             "when there are several seeds.", "")
+    rep.flush()
     path = out / "report.md"
     atomic_write_text(path, "\n".join(rep.lines))
     return path

@@ -36,7 +36,7 @@ import mujoco
 import numpy as np
 from mujoco import batch as mj_batch
 
-from .. import interrupts
+from .. import interrupts, stepcount
 from ..arm import fast_index
 from ..errors import describe, reraise_interrupt
 from ..measurement import quantize
@@ -246,6 +246,7 @@ def run_loop(plant: Plant, policy, times: np.ndarray, ref: np.ndarray, noise: np
                     else:
                         ctrl[...] = uc
                     step(m, d, n_sub)
+                stepcount.add(k1 - k0)          # progress displays, once per block
                 X[k1, :nq] = qpos
                 X[k1, nq:] = qvel
                 bad = plant.check_block(X, U, k0, k1, times)
@@ -482,6 +483,7 @@ def run_batched(plants: Sequence[Plant], step_batch: Callable[[float, np.ndarray
                         sim.step(ids, 1)
                 if len(caught.messages) > seen:
                     _attribute(sim, caught.messages[seen:], printed, warned)
+            stepcount.add((k1 - k0) * n_live)    # progress displays, once per block
             X[k1] = np.concatenate([qpos, qvel], axis=1)
             for b in np.flatnonzero(live):
                 bad = plants[b].check_block(X[:, b], U[:, b], k0, k1, times)

@@ -358,7 +358,8 @@ class TuneProgress:
 
     ``done[i]`` trials of ``controllers[i]`` are finished, the best with the value ``best[i]`` (NaN
     before the first); batch ``batch`` of ``n_batches`` is running, ``episodes`` = (done, total) of its
-    episodes, ``failures`` of them did not finish ok.
+    episodes, ``failures`` of them did not finish ok; ``steps`` = (done, total) of its episode-steps
+    (they move while the episodes run; (0, 0) when unknown).
     """
 
     controllers: tuple[str, ...]
@@ -369,6 +370,7 @@ class TuneProgress:
     n_batches: int
     episodes: tuple[int, int] = (0, 0)
     failures: int = 0
+    steps: tuple[int, int] = (0, 0)
 
 
 @dataclass(frozen=True)
@@ -573,11 +575,12 @@ class _Tracker:
         if not value >= self.best[controller]:        # also when best is NaN
             self.best[controller] = value
 
-    def show(self, episodes: tuple[int, int] = (0, 0), failures: int = 0) -> None:
+    def show(self, episodes: tuple[int, int] = (0, 0), failures: int = 0, steps: tuple[int, int] = (0, 0)) -> None:
         if self.progress is not None:
             cs = tuple(self.plan.controllers)
             self.progress(TuneProgress(cs, tuple(self.done[c] for c in cs), tuple(self.best[c] for c in cs),
-                                       self.plan.trials, self.batch + 1, self.plan.n_batches, episodes, failures))
+                                       self.plan.trials, self.batch + 1, self.plan.n_batches, episodes, failures,
+                                       steps))
 
 
 def _run_batch(storage, plan: TunePlan, batch: int, tracker: _Tracker, *, jobs: int, executor: str,
@@ -605,8 +608,8 @@ def _run_batch(storage, plan: TunePlan, batch: int, tracker: _Tracker, *, jobs: 
              for sp, n, p, invalid in work if invalid is None]
     rows: dict[str, list[dict]] = {}
     if specs:
-        def progress(done, total, failures, running=(0, 0.0)):
-            tracker.show((done, total), failures)
+        def progress(done, total, failures, running=(0, 0.0), steps=(0, 0)):
+            tracker.show((done, total), failures, steps)
 
         for row in evaluate_suite(plan.batch_suite(specs), jobs=jobs, executor=executor, address=address,
                                   episode_timeout=episode_timeout, progress=progress):
