@@ -2,6 +2,7 @@
 
     python benchmarks/speed.py
     python benchmarks/speed.py --suites   # also the end-to-end suite timings (slower)
+    python benchmarks/speed.py --paper [--paper-baseline DIR]   # only item 5 (a few minutes)
 
 1. Harness overhead: a bare Python ``mj_step`` loop against the harness's sampled-data loop
    (measurement, noise, policy call, timing, recording, divergence checks) with a zero-torque
@@ -17,6 +18,11 @@
    all episodes, figures, recording), and episodes/s of the ``paper-sweep`` suite's episode phase
    (identification and episodes, in fresh processes, report and recording excluded) at one and two
    workers.
+5. With ``--paper`` (alone): ``flexbench run paper`` end to end, wall and CPU seconds (min and median
+   of interleaved rounds in fresh processes), split into the episode phase (the same command with
+   ``--no-report --no-recording``) and the products (the difference); optionally against another
+   source tree in the same rounds. And the cost of the progress counter (:mod:`flexbench.stepcount`):
+   a batch with the counter shared against none.
 
 The figures vary between machines and runs (a shared VM here); compare the ratios measured in one run.
 Each timing is the best of several repetitions, interleaved so that slow phases of the machine hit
@@ -246,6 +252,111 @@ def suite_timings(jobs_suite: str = "paper-sweep") -> dict:
     return res
 
 
+def _timed_run(args: list[str], env: dict | None = None) -> tuple[float, float]:
+    """Wall and CPU seconds (user + system of the process and every worker it waited for) of
+    ``flexbench ARGS`` in a fresh process."""
+    import resource
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "flexbench.cli", *args], check=True, capture_output=True, env=env)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def paper_timing(repeats: int = 5, baseline: str | None = None) -> dict:
+    """``flexbench run paper`` end to end (2 workers, a fresh process and output directory each time:
+    identification, episodes, eigenvalue analysis, figures, report, recording) and its split: the
+    episode phase is the same command with ``--no-report --no-recording`` (start-up, identification,
+    episodes, results files), the products the difference. ``repeats`` interleaved rounds; wall and
+    CPU seconds, each as (min, median). ``baseline``: the source tree of another flexbench (``git
+    archive main | tar -x -C DIR``), timed in the same rounds through PYTHONPATH."""
+    import statistics
+
+    trees = {"this": None} | ({"baseline": baseline} if baseline else {})
+    runs: dict[tuple[str, str], list[tuple[float, float]]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(repeats):
+            for tree, src in trees.items():
+                env = None if src is None else {**os.environ, "PYTHONPATH": src}
+                for kind, extra in (("full", []), ("episodes", ["--no-report", "--no-recording"])):
+                    out = Path(tmp) / f"{tree}-{kind}-{r}"
+                    runs.setdefault((tree, kind), []).append(
+                        _timed_run(["run", "paper", "--out", str(out), "--jobs", "2", *extra], env))
+    res = {}
+    for (tree, kind), ts in runs.items():
+        for i, what in enumerate(("wall", "cpu")):
+            xs = [t[i] for t in ts]
+            res[f"{tree}_{kind}_{what}"] = (min(xs), statistics.median(xs))
+    for tree in trees:
+        for what in ("wall", "cpu"):
+            full, ep = res[f"{tree}_full_{what}"], res[f"{tree}_episodes_{what}"]
+            res[f"{tree}_products_{what}"] = (full[0] - ep[0], full[1] - ep[1])
+    return res
+
+
+def print_paper_timing(res: dict) -> None:
+    trees = sorted({k.split("_")[0] for k in res}, key=lambda t: t != "this")
+    for tree in trees:
+        print(f"flexbench run paper ({tree}), 2 workers, min / median of the rounds (s):")
+        for kind in ("full", "episodes", "products"):
+            (wmin, wmed), (cmin, cmed) = res[f"{tree}_{kind}_wall"], res[f"{tree}_{kind}_cpu"]
+            label = {"full": "end to end", "episodes": "episode phase (--no-report --no-recording)",
+                     "products": "products (the difference)"}[kind]
+            print(f"  {label:44s} wall {wmin:6.2f} / {wmed:6.2f}   cpu {cmin:6.2f} / {cmed:6.2f}")
+    if "baseline" in trees:
+        for what in ("wall", "cpu"):
+            a, b = res[f"baseline_full_{what}"], res[f"this_full_{what}"]
+            print(f"  end to end {what}: baseline / this = {a[0] / b[0]:.2f}x (min), {a[1] / b[1]:.2f}x (median)")
+
+
+def _batch_seconds(share: bool, B: int, scen, spec) -> float:
+    """Seconds of one batch of ``B`` episodes in this process, the step counter shared (as in a
+    pool's worker) or not."""
+    import multiprocessing
+
+    from flexbench import stepcount
+
+    stepcount.share(multiprocessing.get_context("fork").Value("q", 0) if share else None)
+    try:
+        t0 = time.perf_counter()
+        run_batch([scen] * B, spec, list(range(B)))
+        return time.perf_counter() - t0
+    finally:
+        stepcount.share(None)
+
+
+def progress_cost(rounds: int = 7, B: int = 32, duration: float = 2.0) -> dict:
+    """What counting episode-steps for the progress display costs (:mod:`flexbench.stepcount`): a
+    batch of the paper's ``stochastic`` controller with the counter shared with a parent (a lock and
+    an add per block of control periods) against none, interleaved, best of ``rounds``; also the cost
+    of one ``add`` call."""
+    import timeit
+
+    from flexbench import stepcount
+
+    scen, specs = _nominal(duration)
+    spec = specs["stochastic"]
+    _batch_seconds(False, B, scen, spec)                       # warm: runtime, batch model
+    on, off = [], []
+    for _ in range(rounds):
+        off.append(_batch_seconds(False, B, scen, spec))
+        on.append(_batch_seconds(True, B, scen, spec))
+    import multiprocessing
+
+    stepcount.share(multiprocessing.get_context("fork").Value("q", 0))
+    try:
+        n = 20_000
+        add_us = min(timeit.repeat(lambda: stepcount.add(1), number=n, repeat=5)) / n * 1e6
+    finally:
+        stepcount.share(None)
+    from flexbench.sim.guards import BLOCK
+
+    return {"off_s": min(off), "on_s": min(on), "ratio": min(on) / min(off), "add_us": add_us,
+            "blocks": -(-scen.n_steps // BLOCK), "episode_steps": B * scen.n_steps}
+
+
 def _episodes(_: int) -> float:
     from flexbench.scenario import Scenario
 
@@ -278,7 +389,19 @@ def main() -> None:
     ap.add_argument("--robustness-seeds", type=int, help="with --suites: seeds of the robustness suite "
                     "(default: its 24)")
     ap.add_argument("--batch", type=int, default=64, help="batch size of the batched figures (default 64)")
+    ap.add_argument("--paper", action="store_true", help="only `flexbench run paper` end to end and its split, "
+                    "and the cost of the progress counter")
+    ap.add_argument("--paper-rounds", type=int, default=5, help="with --paper: interleaved rounds (default 5)")
+    ap.add_argument("--paper-baseline", metavar="DIR", help="with --paper: also time the flexbench source tree in "
+                    "DIR in the same rounds (e.g. `git archive main | tar -x -C DIR`)")
     args = ap.parse_args()
+    if args.paper:
+        c = progress_cost()
+        print(f"progress counter: batch of 32 stochastic episodes {c['off_s']:.3f} s without, {c['on_s']:.3f} s "
+              f"with the shared counter = {c['ratio']:.3f}x; one add {c['add_us']:.2f} us, "
+              f"{c['blocks']} per episode-batch of {c['episode_steps']:,} episode-steps")
+        print_paper_timing(paper_timing(args.paper_rounds, args.paper_baseline))
+        return
     h = harness_overhead()
     print(f"bare mj_step loop        {h['bare_us']:8.2f} us/step")
     print(f"harness, zero controller {h['harness_us']:8.2f} us/step   ratio {h['ratio']:.2f} (median of paired "

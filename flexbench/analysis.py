@@ -303,8 +303,10 @@ def era_eigenvalues(scenario: Scenario, controller: ControllerSpec, *, settle: f
         raise NotLinearisable(f"the loop is not smooth at rest: its responses to perturbations of {h:g} and "
                               f"{4 * h:g} depart from linear ones by {nonlinearity:.1%}")
     r = n_samples // 2                   # block rows = block columns
-    H0 = np.block([[Y[i + k] for k in range(r)] for i in range(r)])
-    H1 = np.block([[Y[i + k + 1] for k in range(r)] for i in range(r)])
+    # the block Hankel matrices H0[i, k] = Y[i + k], H1[i, k] = Y[i + k + 1] (blocks nx x nx), by one
+    # gather (np.block of r x r blocks: the same matrix, ten times slower)
+    ik = np.add.outer(np.arange(r), np.arange(r))
+    H0, H1 = (Y[ik + s].transpose(0, 2, 1, 3).reshape(r * nx, r * nx) for s in (0, 1))
     U, S, Vt = np.linalg.svd(H0)
     rel = S / S[0]
     order = int(np.sum(rel > rtol))

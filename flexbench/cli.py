@@ -625,8 +625,14 @@ def _cmd_datasheet(args) -> int:
     protocol = Protocol(period_s=args.period)
     command = "flexbench " + shlex.join(args.argv)
 
+    t0 = time.monotonic()
+
     def progress(done: int, total: int, what: str) -> None:
-        print(f"datasheet: {done}/{total} measured" + (f"; now {what}" if what else ""), file=sys.stderr, flush=True)
+        # each measurement is one excited episode of about the same length: the rate so far gives the ETA
+        each = (time.monotonic() - t0) / done if done else 0.0
+        pace = f" ({each:,.1f} s each, ETA {each * (total - done):,.0f} s)" if done and done < total else ""
+        print(f"datasheet: {done}/{total} measured{pace}" + (f"; now {what}" if what else ""), file=sys.stderr,
+              flush=True)
 
     with RunDir(out, "datasheet", option=f"--out {out}") as rundir:
         sheets = datasheet(source, poses, protocol, progress)

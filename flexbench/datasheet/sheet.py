@@ -291,19 +291,19 @@ def write_datasheet(out: Path, source: Source, sheets: Sequence[PoseSheet], prot
                     command: str) -> list[Path]:
     """Write ``datasheet.md``, ``datasheet.csv``, ``datasheet.json`` and the Bode figures into ``out``."""
     from ..report.datasheet_figures import bode_figure
-    from ..report.figures import save
+    from ..report.saving import save_figures
 
     out = Path(out)
     written: list[Path] = []
-    figs = []
+    drawns = []
     for c in source.controllers:
         for sc in source.scenarios:
             group = [s for s in sheets if s.controller == c.name and s.scenario == sc.name]
-            if not group:
-                continue
-            drawn = bode_figure(group)
-            written += save(drawn, out / "figures")
-            figs.append((drawn.name, drawn.caption))
+            if group:
+                drawns.append(bode_figure(group))
+    for paths in save_figures(drawns, out / "figures"):
+        written += paths
+    figs = [(d.name, d.caption) for d in drawns]
     md, csv_path, js = out / "datasheet.md", out / "datasheet.csv", out / "datasheet.json"
     atomic_write_text(csv_path, csv_text(sheets))
     atomic_write_text(js, _json(sheets))

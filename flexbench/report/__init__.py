@@ -8,6 +8,7 @@ the identification spectra) and never re-runs physics. One concept per module:
 * :mod:`~flexbench.report.labels` — human names with units, number and eigenvalue formats;
 * :mod:`~flexbench.report.identification` — the identification records (shaping filter, spectra);
 * :mod:`~flexbench.report.figures` — the figures (the only matplotlib user, imported on first use);
+* :mod:`~flexbench.report.saving` — figures saved side by side in worker processes (the same bytes);
 * :mod:`~flexbench.report.markdown` — ``report.md`` with every figure and its caption.
 """
 

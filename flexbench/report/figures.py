@@ -30,7 +30,7 @@ from ..style import JOINT_STYLES, REFERENCE_COLOR, controller_color
 from .aggregate import aggregate, axis_columns, base_scenario, controllers_in_order
 from .labels import FAILED, axis_label, axis_symbol, metric_label, plain
 
-__all__ = ["Drawn", "save", "tracking_figure", "torque_figure", "robustness_figures", "iter_robustness_figures",
+__all__ = ["Drawn", "save", "close", "tracking_figure", "torque_figure", "robustness_figures", "iter_robustness_figures",
            "heatmap_figure",
            "spectrum_figure", "model_spectrum_figure", "identification_figures", "convergence_figure", "FORMATS",
            "PLANT_COLOR", "TEXT_WIDTH",
@@ -121,6 +121,11 @@ def save(drawn: Drawn, fig_dir: Path) -> list[Path]:
         finally:
             plt.close(drawn.figure)
     return paths
+
+
+def close(drawn: Drawn) -> None:
+    """Close ``drawn``'s figure without saving it (its memory is freed)."""
+    _plt().close(drawn.figure)
 
 
 def _spread(values) -> float:

@@ -382,8 +382,8 @@ def write_leaderboard(out: Path, echo=None, join: Sequence[Path] = ()) -> list[P
     list of Path
         Every file written.
     """
-    from .figures import save
     from .leaderboard_figures import failures_figure, families_figure, scores_figure
+    from .saving import save_figures
 
     out = Path(out)
     meta, table, families, scales, rows = leaderboard_of(out, join)
@@ -392,9 +392,10 @@ def write_leaderboard(out: Path, echo=None, join: Sequence[Path] = ()) -> list[P
         echo(standings_text(table, diag))
     written: list[Path] = []
     figs = []
-    for drawn in (scores_figure(table, families, diag.intervals), families_figure(table, families),
-                  failures_figure(table, diag.fails, CAUSE_NAMES)):
-        written += save(drawn, out / "figures")
+    drawns = [scores_figure(table, families, diag.intervals), families_figure(table, families),
+              failures_figure(table, diag.fails, CAUSE_NAMES)]
+    for drawn, paths in zip(drawns, save_figures(drawns, out / "figures")):
+        written += paths
         figs.append((drawn.label, drawn.name, drawn.caption))
     csv_path, md_path = out / CSV_NAME, out / MD_NAME
     atomic_write_text(csv_path, csv_text(table, families, diag))

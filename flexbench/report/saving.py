@@ -16,19 +16,13 @@ import pickle
 from collections.abc import Sequence
 from pathlib import Path
 
-from .figures import Drawn, save
+from .figures import Drawn, close, save
 
-__all__ = ["save_all"]
+__all__ = ["save_all", "save_figures"]
 
 
 def _save_pickled(blob: bytes, fig_dir: str) -> list[Path]:
     return save(pickle.loads(blob), Path(fig_dir))
-
-
-def _close(drawn: Drawn) -> None:
-    import matplotlib.pyplot as plt
-
-    plt.close(drawn.figure)
 
 
 def save_all(drawns: Sequence[Drawn], fig_dir: Path, jobs: int | None = None) -> list[list[Path] | Exception]:
@@ -56,7 +50,7 @@ def save_all(drawns: Sequence[Drawn], fig_dir: Path, jobs: int | None = None) ->
     blobs = []
     for d in drawns:
         blobs.append(pickle.dumps(d, protocol=pickle.HIGHEST_PROTOCOL))
-        _close(d)
+        close(d)
     results: list[list[Path] | Exception] = []
     with worker_pool(jobs) as pool:
         futures = [pool.submit(_save_pickled, b, str(fig_dir)) for b in blobs]
@@ -68,6 +62,15 @@ def save_all(drawns: Sequence[Drawn], fig_dir: Path, jobs: int | None = None) ->
             except Exception as exc:  # noqa: BLE001  (the figure's saving raised in the worker)
                 results.append(exc)
     return results
+
+
+def save_figures(drawns: Sequence[Drawn], fig_dir: Path, jobs: int | None = None) -> list[list[Path]]:
+    """:func:`save_all`, raising the first failure (after every figure was attempted)."""
+    results = save_all(drawns, fig_dir, jobs)
+    for res in results:
+        if isinstance(res, Exception):
+            raise res
+    return results  # type: ignore[return-value]
 
 
 def _attempt(fn, *args) -> list[Path] | Exception:
