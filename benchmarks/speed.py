@@ -327,7 +327,7 @@ def _batch_seconds(share: bool, B: int, scen, spec) -> float:
         stepcount.share(None)
 
 
-def progress_cost(rounds: int = 7, B: int = 32, duration: float = 2.0) -> dict:
+def progress_cost(rounds: int = 9, B: int = 32, duration: float = 2.0) -> dict:
     """What counting episode-steps for the progress display costs (:mod:`flexbench.stepcount`): a
     batch of the paper's ``stochastic`` controller with the counter shared with a parent (a lock and
     an add per block of control periods) against none, interleaved, best of ``rounds``; also the cost
@@ -339,10 +339,11 @@ def progress_cost(rounds: int = 7, B: int = 32, duration: float = 2.0) -> dict:
     scen, specs = _nominal(duration)
     spec = specs["stochastic"]
     _batch_seconds(False, B, scen, spec)                       # warm: runtime, batch model
-    on, off = [], []
-    for _ in range(rounds):
-        off.append(_batch_seconds(False, B, scen, spec))
-        on.append(_batch_seconds(True, B, scen, spec))
+    on, off, off2 = [], [], []          # off2: the same as off, again (the noise of the comparison)
+    for r in range(rounds):
+        order = [(on, True), (off, False), (off2, False)]
+        for times, share in order[r % 3:] + order[:r % 3]:          # rotate which goes first
+            times.append(_batch_seconds(share, B, scen, spec))
     import multiprocessing
 
     stepcount.share(multiprocessing.get_context("fork").Value("q", 0))
@@ -353,8 +354,13 @@ def progress_cost(rounds: int = 7, B: int = 32, duration: float = 2.0) -> dict:
         stepcount.share(None)
     from flexbench.sim.guards import BLOCK
 
-    return {"off_s": min(off), "on_s": min(on), "ratio": min(on) / min(off), "add_us": add_us,
-            "blocks": -(-scen.n_steps // BLOCK), "episode_steps": B * scen.n_steps}
+    import statistics
+
+    blocks = -(-scen.n_steps // BLOCK)
+    return {"off_s": min(off), "on_s": min(on), "ratio": min(on) / min(off),
+            "paired": statistics.median(a / b for a, b in zip(on, off)),
+            "noise": statistics.median(a / b for a, b in zip(off2, off)), "add_us": add_us, "blocks": blocks,
+            "episode_steps": B * scen.n_steps, "bound": blocks * add_us * 1e-6 / min(off)}
 
 
 def _episodes(_: int) -> float:
@@ -398,8 +404,10 @@ def main() -> None:
     if args.paper:
         c = progress_cost()
         print(f"progress counter: batch of 32 stochastic episodes {c['off_s']:.3f} s without, {c['on_s']:.3f} s "
-              f"with the shared counter = {c['ratio']:.3f}x; one add {c['add_us']:.2f} us, "
-              f"{c['blocks']} per episode-batch of {c['episode_steps']:,} episode-steps")
+              f"with the shared counter (best of each) = {c['ratio']:.3f}x, median of paired rounds "
+              f"{c['paired']:.3f}x (without against without: {c['noise']:.3f}x); one add {c['add_us']:.2f} us, "
+              f"{c['blocks']} per batch of "
+              f"{c['episode_steps']:,} episode-steps: {c['bound']:.1e} of its time")
         print_paper_timing(paper_timing(args.paper_rounds, args.paper_baseline))
         return
     h = harness_overhead()
