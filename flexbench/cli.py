@@ -270,9 +270,11 @@ def _rate_text(rate: float) -> str:
 
 class _Progress:
     """A progress bar on a terminal, plain periodic lines otherwise (CI logs): episodes finished and,
-    when the runner gives them, episode-steps done (they move while a batch runs), the rate and the ETA."""
+    when the runner gives them, episode-steps done (they move while a batch runs), the rate and the ETA.
+    The lines come a tenth of the time run apart, at least 1 s and at most ``every`` seconds: a few
+    seconds' run shows its progress, a long one does not fill the log."""
 
-    def __init__(self, stream=None, every: float = 5.0) -> None:
+    def __init__(self, stream=None, every: float = 30.0) -> None:
         self.stream = stream if stream is not None else sys.stderr
         self.tty = self.stream.isatty()
         self.every = every
@@ -307,7 +309,7 @@ class _Progress:
             if finished:
                 self.stream.write("\n")
             self.stream.flush()
-        elif now - self.last >= self.every or finished:
+        elif now - self.last >= min(self.every, max(1.0, 0.1 * (now - self.t0))) or finished:
             self.stream.write(f"progress: {work}, {failures} failed{flight}, ETA {eta_s}\n")
             self.stream.flush()
             self.last = now
