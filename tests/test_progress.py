@@ -135,3 +135,19 @@ def test_the_progress_line_shows_episode_steps_rate_and_eta():
     assert lines[0] == "progress: 0/6 episodes, 0/24,000 episode-steps, 0 failed, 1 running, ETA ?"
     assert lines[1].startswith("progress: 0/6 episodes, 12,000/24,000 episode-steps (6")
     assert lines[1].endswith("/s), 0 failed, 1 running, ETA 2 s")
+
+
+def test_the_tune_line_shows_the_batch_episode_steps_and_its_eta():
+    from flexbench.cli import _TuneProgress
+    from flexbench.tune.study import TuneProgress
+
+    buf = io.StringIO()
+    bar = _TuneProgress(stream=buf, every=0.0)
+    p = TuneProgress(("pd-gravity",), (0,), (float("nan"),), 10, 1, 2, (0, 8), 0, (0, 40_000))
+    bar(p)
+    bar.batch_start = (1, bar.batch_start[1] - 4.0, 0)    # four seconds later, 20,000 steps done
+    bar(TuneProgress(("pd-gravity",), (0,), (float("nan"),), 10, 1, 2, (3, 8), 0, (20_000, 40_000)))
+    first, second = buf.getvalue().splitlines()
+    assert first == "tune: pd-gravity 0/10; batch 1/2: 0/8 episodes, 0/40,000 episode-steps"
+    assert second.startswith("tune: pd-gravity 0/10; batch 1/2: 3/8 episodes, 20,000/40,000 episode-steps (5")
+    assert second.endswith("/s, batch ETA 4 s)")
