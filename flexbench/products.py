@@ -37,10 +37,21 @@ def save_identification(out: Path, scenario: Scenario, shaping: dict) -> Path:
 
 
 def finish_run(suite: Suite, out: Path, rows: list[dict], *, record: bool, report: bool, decimate: int = 1,
-            modes: dict | None = None, identification: IdentificationResult | None = None) -> None:
-    """The recording and the report of a finished run; ``modes`` and ``identification``: the
-    eigenvalues and the first scenario's identification of a ``paper`` report (see :func:`paper_analysis`)."""
+            modes: dict | None = None, jobs: int | None = None,
+            identification: IdentificationResult | None = None) -> None:
+    """The report and the recording of a finished run; ``modes`` and ``identification``: the
+    eigenvalues and the first scenario's identification of a ``paper`` report (see
+    :func:`paper_analysis`); ``jobs``: worker processes that save the report's figures (default: the
+    machine's cores)."""
     episodes = representative_series(out, rows)
+    # The report first: its figures are saved by forked workers, before the recording's native
+    # threads exist in this process.
+    if report:
+        from .report import write_report
+
+        if suite.report == "paper":
+            paper_analysis(suite, out, modes, identification)
+        write_report(out, suite=suite, rows=rows, episodes=episodes, jobs=jobs)
     if record:
         from .recording import ViewOptions, write_recording
 
@@ -50,12 +61,6 @@ def finish_run(suite: Suite, out: Path, rows: list[dict], *, record: bool, repor
         write_recording(out / f"{suite.name}.rrd", suite.name, episodes, arms,
                         scenario_order=[s.name for s in suite.scenarios], decimate=decimate,
                         view=ViewOptions(always_shown=mine))
-    if report:
-        from .report import write_report
-
-        if suite.report == "paper":
-            paper_analysis(suite, out, modes, identification)
-        write_report(out, suite=suite, rows=rows, episodes=episodes)
 
 
 def paper_analysis(suite: Suite, out: Path, modes: dict, identification: IdentificationResult | None = None) -> dict:

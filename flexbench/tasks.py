@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from . import stepcount
 from .controllers.base import make_controller
 from .episode import Episode
 from .errors import FlexbenchError
@@ -23,6 +24,7 @@ from .scenario import ControllerSpec, Scenario, Suite, episode_seeds
 
 __all__ = ["Task", "TaskResult", "BatchTask", "ModesTask", "IdentifyTask", "run_task", "run_batch_task", "modes_task",
            "identify_task", "make_batches", "tasks_of", "scenario_columns", "crash_row", "spec_identifies", "work",
+           "planned_steps",
            "MODES_SETTLE", "MAX_BATCH_STEPS"]
 
 
@@ -260,7 +262,14 @@ def work(item: Task | BatchTask | ModesTask | IdentifyTask):
         return identify_task(item)
     if isinstance(item, ModesTask):
         return modes_task(item)
-    return run_batch_task(item) if isinstance(item, BatchTask) else run_task(item)
+    with stepcount.unit(planned_steps(item)):
+        return run_batch_task(item) if isinstance(item, BatchTask) else run_task(item)
+
+
+def planned_steps(item: Task | BatchTask) -> int:
+    """The episode-steps of a unit of work, if each of its episodes runs to the end."""
+    tasks = item.tasks if isinstance(item, BatchTask) else (item,)
+    return sum(t.suite.scenarios[t.scenario_index].n_steps for t in tasks)
 
 
 def crash_row(task: Task, message: str) -> dict:

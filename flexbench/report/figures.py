@@ -30,7 +30,7 @@ from ..style import JOINT_STYLES, REFERENCE_COLOR, controller_color, controller_
 from .aggregate import aggregate, axis_columns, base_scenario, controllers_in_order
 from .labels import FAILED, axis_label, axis_symbol, metric_label, plain
 
-__all__ = ["Drawn", "save", "tracking_figure", "torque_figure", "robustness_figures", "iter_robustness_figures",
+__all__ = ["Drawn", "save", "close", "tracking_figure", "torque_figure", "robustness_figures", "iter_robustness_figures",
            "heatmap_figure",
            "spectrum_figure", "model_spectrum_figure", "identification_figures", "convergence_figure", "FORMATS",
            "PLANT_COLOR", "TEXT_WIDTH",
@@ -113,11 +113,19 @@ def save(drawn: Drawn, fig_dir: Path) -> list[Path]:
                 path = fig_dir / f"{drawn.name}.{ext}"
                 atomic_write(path, buf.getvalue())
                 paths.append(path)
-                # The layout is settled by the first format; the others reuse it (a third of the time).
-                drawn.figure.set_layout_engine("none")
+                # The layout is settled by the first format; the others reuse it. No layout engine at
+                # all, not even matplotlib's placeholder for "none": with one, every format draws the
+                # figure twice (once to lay it out). The same bytes in half the time.
+                with plt.rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
+                    drawn.figure.set_layout_engine(None)
         finally:
             plt.close(drawn.figure)
     return paths
+
+
+def close(drawn: Drawn) -> None:
+    """Close ``drawn``'s figure without saving it (its memory is freed)."""
+    _plt().close(drawn.figure)
 
 
 def _spread(values) -> float:
