@@ -174,6 +174,12 @@ def _parser() -> argparse.ArgumentParser:
     lb.add_argument("--across", metavar="OUT", default="results/leaderboard-arms",
                     help="with several run directories: where the ranking across them is written (default "
                          "results/leaderboard-arms)")
+    lb.add_argument("--bisect", nargs="?", const=-1, type=_positive_int, metavar="STEPS",
+                    help="first locate each sweep's critical level by bisection between its grid points (runs "
+                         "extra episodes at those levels only; default 3 steps) into DIR/critical.json")
+    lb.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1,
+                    help="worker processes for --bisect (default: all cores); the result does not depend on it")
+    lb.add_argument("--executor", default="process", help="for --bisect: process (default), serial or ray")
     ds = sub.add_parser("datasheet", help="frequency-domain datasheet of each controller's loop at poses along the move: "
                                           "datasheet.md, datasheet.csv, Bode figures (docs/datasheet.md)")
     ds.add_argument("suite", metavar="SUITE_OR_DIR", help="built-in suite name, suite .toml, or a finished run directory")
@@ -558,6 +564,14 @@ def _cmd_leaderboard(args) -> int:
         across_arms([Path(d) for d in args.dir])          # refuse before anything is written
     for d in args.dir:
         with RunDir(Path(d), "run", "update", option=d) as rundir:
+            if args.bisect is not None:
+                from .critical import BISECTION_STEPS, bisect_run
+
+                if args.join:
+                    raise InputError("--bisect runs the board's own controllers: give it without --join")
+                steps = BISECTION_STEPS if args.bisect == -1 else args.bisect
+                rundir.record([bisect_run(rundir.path, steps=steps, jobs=args.jobs, executor=args.executor,
+                                          progress=print)])
             with rundir.track("figures"):
                 paths = write_leaderboard(rundir.path, echo=print, join=[Path(j) for j in args.join])
             rundir.record(paths)

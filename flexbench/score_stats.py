@@ -14,8 +14,9 @@ import numpy as np
 from .scores import (CAUSE_NAMES, NOMINAL, PERFORMANCE, SUCCESS, Criterion, Scale, episode_performance,
                      failure_causes, success)
 
-__all__ = ["Intervals", "bootstrap_intervals", "bootstrap_replicates", "percentile_intervals", "rank_groups", "critical_levels", "failure_counts",
-           "BOOTSTRAP_SAMPLES", "base_name"]
+__all__ = ["Intervals", "bootstrap_intervals", "bootstrap_replicates", "percentile_intervals", "rank_groups",
+           "critical_levels", "failure_counts", "BOOTSTRAP_SAMPLES", "base_name", "SweepSide", "sweep_sides", "passes",
+           "point_rates", "grid_passed"]
 
 #: Bootstrap replicates of :func:`bootstrap_intervals`.
 BOOTSTRAP_SAMPLES = 2000
@@ -148,27 +149,67 @@ def rank_groups(order: Sequence[str], intervals: Mapping[str, Intervals]) -> dic
     return out
 
 
-def _sides(points: list[tuple[float | None, str]], nominal_value: float | None) -> list[list[str]]:
-    """A sweep's scenarios split into the sides of the nominal value, each from mild to severe."""
-    if nominal_value is None or any(v is None for v, _ in points):
-        return [[s for _, s in points]]                                  # the suite's order
+@dataclass(frozen=True)
+class SweepSide:
+    """One side of a sweep, its points from the mildest to the most severe.
+
+    Attributes
+    ----------
+    sweep : str
+        The sweep's base name (:func:`base_name`).
+    key : str
+        Its swept axis (``true_ratio.link_mass``, ``delay``, ...).
+    side : int
+        0, 1: below and above 1 for a ratio axis; 0 for any other sweep (the suite's order).
+    points : tuple of (value, scenario name)
+    """
+
+    sweep: str
+    key: str
+    side: int
+    points: tuple[tuple[object, str], ...]
+
+
+def _sides(points: list[tuple[object, str]], nominal_value: float | None) -> list[list[tuple[object, str]]]:
+    """A sweep's points split into the sides of the nominal value, each from mild to severe."""
+    if nominal_value is None or any(not isinstance(v, (int, float)) for v, _ in points):
+        return [list(points)]                                            # the suite's order
     below = sorted((p for p in points if p[0] < nominal_value), key=lambda p: -p[0])
     above = sorted((p for p in points if p[0] >= nominal_value), key=lambda p: p[0])
-    return [[s for _, s in side] for side in (below, above) if side]
+    return [side for side in (below, above) if side]
 
 
-def critical_levels(rows: Sequence[Mapping], scales: Mapping[str, Scale], meta: Mapping,
-                    thresholds: Mapping[str, tuple[float, str]] = SUCCESS) -> dict[str, dict[str, float]]:
-    """Per controller and sweep: the normalised critical level, in [0, 1].
+def sweep_sides(meta: Mapping, rows: Sequence[Mapping]) -> list[SweepSide]:
+    """Every side of every one-axis sweep of the run (results.json's ``scenarios``, in the suite's
+    order), the sweeps with a row (not the nominal family)."""
+    in_rows = {r["scenario"] for r in rows if r["family"] != NOMINAL}
+    sweeps: dict[str, list[tuple[object, str]]] = {}
+    keys: dict[str, str] = {}
+    for s in meta.get("scenarios", []):
+        axes = tuple(tuple(a) for a in s.get("axes", ()))
+        if s["name"] not in in_rows or len(axes) != 1:
+            continue
+        key, value = axes[0]
+        sweeps.setdefault(base_name(s["name"]), []).append((value, s["name"]))
+        keys[base_name(s["name"])] = key
+    out = []
+    for base, points in sweeps.items():
+        # A ratio's sides are below and above 1; any other sweep is walked in the suite's order,
+        # which the leaderboard's suites declare from mild to severe.
+        ratio = keys[base].startswith("true_ratio.") or keys[base].endswith("_ratio")
+        for i, side in enumerate(_sides(points, 1.0 if ratio else None)):
+            out.append(SweepSide(base, keys[base], i, tuple(side)))
+    return out
 
-    A sweep is the set of scenarios of one base name (:func:`base_name`) with one swept axis. On each
-    side of the nominal value of a ``true_ratio`` axis (1), and along any other axis in the suite's
-    order (which the leaderboard's suites declare from mild to severe), the level is the fraction of the side's points, walked from
-    the mildest, that the controller passes (at least half of its seeds succeed) before the first
-    one it fails; a sweep's level is the mean of its sides'. 1: every point passed; 0: the mildest
-    already failed. On the suite's grid (no extra episodes are run).
-    """
-    axes_of = {s["name"]: tuple(tuple(a) for a in s.get("axes", ())) for s in meta.get("scenarios", [])}
+
+def passes(successes: int, episodes: int) -> bool:
+    """Whether a controller passes a sweep point: at least half of its seeds succeed."""
+    return episodes > 0 and successes >= episodes / 2
+
+
+def point_rates(rows: Sequence[Mapping], scales: Mapping[str, Scale],
+                thresholds: Mapping[str, tuple[float, str]] = SUCCESS) -> dict[tuple[str, str], tuple[int, int]]:
+    """``(controller, scenario) -> (successes, episodes)`` of the rows outside the nominal family."""
     rate: dict[tuple[str, str], list[int]] = {}
     for r in rows:
         if r["family"] == NOMINAL:
@@ -176,35 +217,44 @@ def critical_levels(rows: Sequence[Mapping], scales: Mapping[str, Scale], meta: 
         k = rate.setdefault((r["controller"], r["scenario"]), [0, 0])
         k[0] += success(r, scales[r["scenario"]], thresholds)
         k[1] += 1
-    sweeps: dict[str, list[tuple[float | None, str]]] = {}
-    keys: dict[str, str] = {}
-    in_rows = {r["scenario"] for r in rows if r["family"] != NOMINAL}
-    for name in (n for n in axes_of if n in in_rows):                     # the suite's order
-        axes = axes_of[name]
-        if len(axes) != 1:
-            continue
-        key, value = axes[0]
-        sweeps.setdefault(base_name(name), []).append((float(value) if isinstance(value, (int, float)) else None,
-                                                       name))
-        keys[base_name(name)] = key
+    return {k: (v[0], v[1]) for k, v in rate.items()}
+
+
+def grid_passed(side: SweepSide, controller: str, rates: Mapping[tuple[str, str], tuple[int, int]]) -> int:
+    """How many of the side's points, walked from the mildest, the controller passes before the first
+    one it fails."""
+    passed = 0
+    for _, s in side.points:
+        if not passes(*rates.get((controller, s), (0, 0))):
+            break
+        passed += 1
+    return passed
+
+
+def critical_levels(rows: Sequence[Mapping], scales: Mapping[str, Scale], meta: Mapping,
+                    thresholds: Mapping[str, tuple[float, str]] = SUCCESS,
+                    refined: Mapping[tuple[str, str, int], float] | None = None) -> dict[str, dict[str, float]]:
+    """Per controller and sweep: the normalised critical level, in [0, 1].
+
+    A sweep is the set of scenarios of one base name (:func:`base_name`) with one swept axis. On each
+    side of the nominal value of a ``true_ratio`` axis (1), and along any other axis in the suite's
+    order (which the leaderboard's suites declare from mild to severe), the controller passes k of
+    the side's n points, walked from the mildest, before the first one it fails (:func:`passes`);
+    the side's level is (k + f) / n, where f in [0, 1) is where between the k-th (passed) and the
+    (k+1)-th (failed) point the controller's critical level lies (``refined[(controller, sweep,
+    side)]``, from the bisection of :mod:`flexbench.critical`; 0 without it, or when k is 0 or n). A
+    sweep's level is the mean of its sides'. 1: every point passed; 0: the mildest already failed.
+    """
+    rates = point_rates(rows, scales, thresholds)
+    sides = sweep_sides(meta, rows)
     out: dict[str, dict[str, float]] = {}
     for c in dict.fromkeys(r["controller"] for r in rows):
-        per = {}
-        for base, points in sweeps.items():
-            # A ratio's sides are below and above 1; any other sweep is walked in the suite's order,
-            # which the leaderboard's suites declare from mild to severe.
-            nominal_value = 1.0 if keys[base].startswith("true_ratio.") or keys[base].endswith("_ratio") else None
-            levels = []
-            for side in _sides(points, nominal_value):
-                passed = 0
-                for s in side:
-                    ok, n = rate.get((c, s), (0, 0))
-                    if not (n and ok >= n / 2):
-                        break
-                    passed += 1
-                levels.append(passed / len(side))
-            per[base] = float(np.mean(levels))
-        out[c] = per
+        levels: dict[str, list[float]] = {}
+        for side in sides:
+            k, n = grid_passed(side, c, rates), len(side.points)
+            f = (refined or {}).get((c, side.sweep, side.side), 0.0) if 0 < k < n else 0.0
+            levels.setdefault(side.sweep, []).append((k + f) / n)
+        out[c] = {sweep: float(np.mean(v)) for sweep, v in levels.items()}
     return out
 
 

@@ -118,6 +118,29 @@ def test_ray_gives_the_same_study(suite_file, tmp_path):
     assert study_of(with_ray) == study_of(serial)
 
 
+def test_equally_shaped_spaces_get_their_own_proposals(tmp_path):
+    """pd-gravity and pd-online-gravity search the same space; the sampler's seed includes the
+    controller's name, so their random trials differ, and a controller tuned alone is proposed what
+    it is proposed among others (the same name and seed, the same points)."""
+    text = SUITE.format(tune="try_base = false").replace('controllers = ["slow", "composite"]',
+                                                           'controllers = ["pd-gravity", "pd-online-gravity"]')
+    text = text.replace("[params.slow]\nlp = 16.0\nlv = 8.0\n", "")
+    p = tmp_path / "twins.toml"
+    p.write_text(text)
+    plan = plan_tuning(str(p), trials=3)
+    a, b = plan.spaces
+    assert a.distributions() == b.distributions()                # equally shaped
+    both = tune(plan, tmp_path / "both", executor="serial")
+    ga, gb = ([t.searched for t in both.trials[c]] for c in ("pd-gravity", "pd-online-gravity"))
+    assert len(ga) == len(gb) == 3
+    assert all(x.keys() == y.keys() and all(x[k] != y[k] for k in x) for x, y in zip(ga, gb))
+    alone = tune(plan_tuning(str(p), trials=3, controllers=["pd-online-gravity"]), tmp_path / "alone", executor="serial")
+    assert [t.searched for t in alone.trials["pd-online-gravity"]] == gb
+    seeds = {tune_module.trial_seed(0, c, 1) for c in ("pd-gravity", "pd-online-gravity", "pd-gravity ")}
+    assert len(seeds) == 3 and tune_module.trial_seed(0, "pd-gravity", 1) == tune_module.trial_seed(0, "pd-gravity", 1)
+    assert tune_module.trial_seed(0, "pd-gravity", 1) != tune_module.trial_seed(1, "pd-gravity", 1)
+
+
 # -- resume ----------------------------------------------------------------------------------------
 
 
@@ -146,11 +169,11 @@ def test_resume_after_interruptions_equals_an_uninterrupted_tuning(reference_run
     # 3. Interrupted while the third batch is being asked (after trial 7 of composite... trial 6 of slow).
     real = tune_module._trial_sampler
 
-    def sampler(p, number):
+    def sampler(p, controller, number):
         if number == 7 - 1 and not getattr(sampler, "fired", False):
             sampler.fired = True
             raise KeyboardInterrupt
-        return real(p, number)
+        return real(p, controller, number)
     monkeypatch.setattr(tune_module, "_trial_sampler", sampler)
     with pytest.raises(KeyboardInterrupt):
         tune(plan, out, executor="serial", resume=True)

@@ -12,11 +12,12 @@ import csv
 import io
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import ResultsError
+from ..errors import InputError, ResultsError
+from ..files import read_text
 from ..metrics import METRICS
 from ..results import atomic_write_text, read_rows
 from ..score_stats import Intervals, bootstrap_intervals, critical_levels, failure_counts, rank_groups
@@ -26,9 +27,11 @@ from .labels import fmt, metric_label, plain
 
 __all__ = ["write_leaderboard", "leaderboard_of", "scales_of", "success_judge", "Diagnosis", "diagnosis",
            "standings_text", "params_text", "csv_text", "markdown_text", "CSV_NAME", "MD_NAME",
-           "score_text"]
+           "score_text", "read_refined", "CRITICAL_FILE"]
 
 CSV_NAME, MD_NAME = "leaderboard.csv", "leaderboard.md"
+#: The bisection of the critical levels (flexbench.critical), in the run directory.
+CRITICAL_FILE = "critical.json"
 
 
 def score_text(x: float) -> str:
@@ -148,6 +151,29 @@ def leaderboard_of(out: Path, join: Sequence[Path] = ()) -> tuple[dict, list[Sta
     return meta, table, families, scales, rows
 
 
+def read_refined(out: Path, meta: Mapping) -> tuple[dict[tuple[str, str, int], float] | None, str]:
+    """The bisected fractions of ``out/critical.json`` as flexbench.score_stats.critical_levels takes
+    them, and a line saying where the critical levels come from; ``None`` (the grid) when there is
+    no file, or it is of another run (suite hash) or lacks a controller of the board."""
+    path = Path(out) / CRITICAL_FILE
+    if not path.is_file():
+        return None, "on the suite's grid (no bisection: `flexbench leaderboard DIR --bisect`)"
+    try:
+        data = json.loads(read_text(path, "results"))
+        brackets = data["brackets"]
+        refined = {(b["controller"], b["sweep"], int(b["side"])): float(b["fraction"]) for b in brackets}
+        steps = int(data["steps"])
+    except (InputError, ValueError, KeyError, TypeError) as exc:
+        raise ResultsError(f"{path}: not a bisection of the critical level ({type(exc).__name__}); delete it or "
+                           "run `flexbench leaderboard DIR --bisect` again") from None
+    names = [c["name"] if isinstance(c, dict) else c for c in meta.get("controllers", [])]
+    if data.get("suite_hash") != meta.get("suite_hash") or not set(names) <= set(data.get("controllers", [])):
+        return None, (f"on the suite's grid ({CRITICAL_FILE} is of another run or lacks a controller of this "
+                      "board: `flexbench leaderboard DIR --bisect` again)")
+    return refined, (f"bisected between the grid points, {steps} steps ({CRITICAL_FILE}: {data.get('episodes', '?')} "
+                     "extra episodes)")
+
+
 @dataclass(frozen=True)
 class Diagnosis:
     """What the leaderboard says beyond the scores (:mod:`flexbench.score_stats`).
@@ -164,6 +190,8 @@ class Diagnosis:
         Controller -> cause -> failed episodes.
     terms : dict
         Controller -> criterion -> mean term ``tanh(π w c / norm)`` over the nominal episodes that finished.
+    levels_from : str
+        Where the critical levels come from (the grid, or the bisection of critical.json).
     """
 
     intervals: dict[str, Intervals]
@@ -171,6 +199,7 @@ class Diagnosis:
     levels: dict[str, dict[str, float]]
     fails: dict[str, dict[str, int]]
     terms: dict[str, dict[str, float]]
+    levels_from: str = "on the suite's grid"
 
     def critical_level(self, controller: str) -> float:
         """The controller's mean over the sweeps of the normalised critical level."""
@@ -178,8 +207,11 @@ class Diagnosis:
         return float(sum(v) / len(v)) if v else float("nan")
 
 
-def diagnosis(meta: dict, table: Sequence[Standing], scales: dict[str, Scale], rows: Sequence[dict]) -> Diagnosis:
-    """The :class:`Diagnosis` of a leaderboard (from its rows alone; deterministic)."""
+def diagnosis(meta: dict, table: Sequence[Standing], scales: dict[str, Scale], rows: Sequence[dict],
+              refined: Mapping[tuple[str, str, int], float] | None = None,
+              levels_from: str = "on the suite's grid") -> Diagnosis:
+    """The :class:`Diagnosis` of a leaderboard (from its rows alone, and the bisected fractions
+    ``refined`` of :func:`read_refined` when given; deterministic)."""
     order = [s.controller for s in table]
     intervals = bootstrap_intervals(rows, scales, order)
     nominal = next(r["scenario"] for r in rows if r["family"] == NOMINAL)
@@ -189,8 +221,8 @@ def diagnosis(meta: dict, table: Sequence[Standing], scales: dict[str, Scale], r
                if r["controller"] == c and r["scenario"] == nominal and r["status"] == "ok"]
         terms[c] = {k.name: (float(sum(t[k.name] for t in per) / len(per)) if per else float("nan"))
                     for k in PERFORMANCE}
-    return Diagnosis(intervals, rank_groups(order, intervals), critical_levels(rows, scales, meta),
-                     failure_counts(rows, scales), terms)
+    return Diagnosis(intervals, rank_groups(order, intervals), critical_levels(rows, scales, meta, refined=refined),
+                     failure_counts(rows, scales), terms, levels_from)
 
 
 def _columns(families: Sequence[str]) -> list[str]:
@@ -299,7 +331,8 @@ def markdown_text(meta: dict, table: Sequence[Standing], families: Sequence[str]
               "Sorted by robustness, ties by performance, then in the order of the suite. Brackets: bootstrap "
               "95 % intervals (seeds and sweep points resampled); controllers whose robustness intervals overlap "
               "share a rank group. Critical level: the mean over the sweeps of the fraction of each sweep's "
-              "points, from the mildest, passed before the first failed one (1 = all).", ""]
+              "points, from the mildest, passed before the first failed one (1 = all), "
+              f"{diag.levels_from}.", ""]
     head = (["rank", "group", "controller", "robustness", "performance", "critical level"]
             + [f"`{f}`" for f in families]
             + ["nominal success"]
@@ -342,7 +375,8 @@ def markdown_text(meta: dict, table: Sequence[Standing], families: Sequence[str]
         lines += ["", "## Critical level per sweep", "",
                   "The fraction of the sweep's points, walked from the mildest (on each side of 1 for a ratio, then "
                   "the mean of the sides), that the controller passed (at least half of its seeds succeed) before "
-                  "the first point it failed; on the suite's grid.", "",
+                  "the first point it failed, plus where between that point and the last passed one the controller "
+                  "still passes (the bisection's fraction of the step); " + diag.levels_from + ".", "",
                   "| sweep | " + " | ".join(s.controller for s in table) + " |", "|---|" + "---|" * len(table)]
         for sw in sweeps:
             lines.append(f"| `{sw}` | " + " | ".join(f"{diag.levels[s.controller].get(sw, float('nan')):.2f}"
@@ -387,7 +421,8 @@ def write_leaderboard(out: Path, echo=None, join: Sequence[Path] = ()) -> list[P
 
     out = Path(out)
     meta, table, families, scales, rows = leaderboard_of(out, join)
-    diag = diagnosis(meta, table, scales, rows)
+    refined, levels_from = read_refined(out, meta)
+    diag = diagnosis(meta, table, scales, rows, refined, levels_from)
     if echo is not None:
         echo(standings_text(table, diag))
     written: list[Path] = []

@@ -81,7 +81,8 @@ def tuned_toml(plan, trials: dict, command: str) -> str:
         (f"# suite {plan.suite.name} ({_shown(plan.suite.source)}); training scenarios: "
          f"{', '.join(x.name for x in plan.scenarios)}; {s.seeds} seed(s) each: {', '.join(map(str, plan.seeds))}"),
         (f"# budget: {plan.trials} trials per controller, in batches of {s.batch}; sampler: Optuna TPE "
-         f"(multivariate, constant liar), seed {plan.sampler_seed}, {s.startup_trials} random trials first"
+         f"(multivariate, constant liar), seed {plan.sampler_seed} (with the controller's name and the trial "
+         f"number), {s.startup_trials} random trials first"
          + ("; trial 0 = the suite's parameters" if s.try_base else "")),
         (f"# objective: mean over the {obj.n_episodes} training episodes of {cost} (rad); a failed episode "
          f"costs {obj.penalty:g}"),

@@ -5,7 +5,8 @@ scenarios x a fixed list of seeds: common random numbers), from a seeded TPE sam
 
     suite + [tune] -> TunePlan (training scenarios, seeds, search spaces, objective)
         batch b = trials b*k .. b*k+k-1 of every controller, asked from its study in trial-number
-              order (the sampler reseeded per trial from the suite seed and the trial number)
+              order (the sampler reseeded per trial from the suite seed, the controller's name and the
+              trial number)
             -> ONE suite with a ControllerSpec ``<controller>#<trial>`` per trial -> evaluate_suite
             -> each trial's value (flexbench.tune.objective) told in trial-number order
         -> tuned.toml, tune.json, convergence figure (flexbench.tune.output)
@@ -20,6 +21,7 @@ final study equals an uninterrupted one. A resume with other settings is refused
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -43,7 +45,7 @@ from .objective import Objective, TrialOutcome
 from .space import SearchSpace, build_space
 
 __all__ = ["TuneSettings", "TunePlan", "TrialRecord", "TuneProgress", "TuneResult", "plan_tuning", "tune",
-           "read_study", "TUNE_KEYS", "STUDY_FILE"]
+           "read_study", "trial_seed", "TUNE_KEYS", "STUDY_FILE"]
 
 #: The scalar keys of a suite's ``[tune]`` table (its sub-tables are ``[tune.<controller>]``).
 #: The largest torque weight (rad per N m): the torque term 1e6 times the error term already.
@@ -55,6 +57,8 @@ STUDY_FILE = "study.journal"
 #: Mixed into the suite seed to derive the seed of the training episodes, so that they differ from
 #: the episodes of ``flexbench run`` at any suite seed ("tune" in ASCII).
 _TRAIN_SALT = 0x74756E65
+#: How a trial's sampler is seeded (stored with the studies: a journal seeded otherwise is not resumed).
+_SEEDING = "SeedSequence([seed, sha256(controller)[:8], trial])"
 
 
 @dataclass(frozen=True)
@@ -234,7 +238,8 @@ class TunePlan:
             "controllers": self.controllers, "trials": self.trials, "seeds": self.seeds,
             "scenarios": [s.name for s in self.scenarios], "inputs": suite_inputs(base),
             "objective": self.objective.to_json(), "batch": self.settings.batch,
-            "sampler": {"name": "TPESampler", "seed": self.sampler_seed, "multivariate": True,
+            "sampler": {"name": "TPESampler", "seed": self.sampler_seed, "per_trial_seed": _SEEDING,
+                        "multivariate": True,
                         "constant_liar": True, "startup_trials": self.settings.startup_trials},
             "try_base": self.settings.try_base,
             "spaces": {sp.controller: sp.to_json() for sp in self.spaces},
@@ -435,11 +440,23 @@ def _drop_torn_line(path: Path) -> None:
                                "corrupt: use a new --out")
 
 
-def _trial_sampler(plan: TunePlan, number: int):
-    """The sampler that asks trial ``number``: TPE, seeded from the plan's seed and the number alone
+def trial_seed(sampler_seed: int, controller: str, number: int) -> int:
+    """The seed of the sampler that asks trial ``number`` of ``controller``'s study.
+
+    From the tuning seed, the controller's name (the first 8 bytes of the SHA-256 of its UTF-8
+    bytes: stable across processes and Python versions, unlike ``hash()``) and the trial number, so
+    that two controllers with equally shaped search spaces (pd-gravity and pd-online-gravity) are
+    not proposed the same points, while the same controller and seed always are.
+    """
+    name = int.from_bytes(hashlib.sha256(controller.encode("utf-8")).digest()[:8], "big")
+    return int(np.random.SeedSequence([sampler_seed, name, number]).generate_state(1, np.uint32)[0])
+
+
+def _trial_sampler(plan: TunePlan, controller: str, number: int):
+    """The sampler that asks trial ``number`` of ``controller``: TPE, seeded by :func:`trial_seed`
     (so the trial's parameters depend on the study's history, never on when a process started)."""
     optuna = _optuna()
-    return optuna.samplers.TPESampler(seed=_derived_seed(plan.sampler_seed, number),
+    return optuna.samplers.TPESampler(seed=trial_seed(plan.sampler_seed, controller, number),
                                       n_startup_trials=plan.settings.startup_trials, multivariate=True,
                                       constant_liar=True)
 
@@ -536,7 +553,7 @@ def _pending(storage, plan: TunePlan, space: SearchSpace, lo: int, hi: int) -> l
                           "tune into a new directory")
     distributions = space.distributions()
     for number in range(len(asked), hi):
-        trial = _study(storage, name, _trial_sampler(plan, number)).ask(distributions)
+        trial = _study(storage, name, _trial_sampler(plan, name, number)).ask(distributions)
         if trial.number != number:
             raise OutputError(f"the study of {name!r} asked trial {trial.number}, expected {number}")
     trials = _study(storage, name).get_trials(deepcopy=False, states=(TS.RUNNING,))
