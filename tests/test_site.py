@@ -15,6 +15,8 @@ import pytest
 
 from flexbench.cli import main
 
+from test_leaderboard import finished_run  # noqa: F401  (a small real leaderboard run)
+
 SUITE = """
 name = "mini"
 seeds = 2
@@ -115,7 +117,8 @@ def test_the_leaderboard_sorts(site, browser):
     heads[col].click()
     down = column()
     assert down == sorted(down, reverse=True) and len(down) == 2
-    assert "±" in table.text and "[" in table.text      # the intervals are shown
+    # The intervals are shown: the board's bootstrap intervals (the fixture wrote leaderboard.csv), as brackets.
+    assert "[" in table.text and "±" not in table.text
 
 
 def test_site_bad_input_is_one_line_exit_2(tmp_path, capsys):
@@ -131,3 +134,39 @@ def test_screenshot(site, browser, tmp_path):
     png = tmp_path / "index.png"
     browser.save_screenshot(str(png))
     assert png.stat().st_size > 10_000
+
+
+def test_the_site_shows_the_boards_bootstrap_intervals(finished_run, tmp_path):  # noqa: F811
+    import csv
+    import html
+
+    from flexbench.site.sources import BOOTSTRAP, NORMAL, read_sources
+
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    (run / "leaderboard.csv").unlink(missing_ok=True)
+    # Without the board's csv: the normal and Student-t approximations, said so on the page.
+    st = read_sources([run])[0][0].standings
+    assert st.source == NORMAL
+    assert main(["site", str(run), "--out", str(tmp_path / "s0")]) == 0
+    assert "normal approximation" in (tmp_path / "s0" / "index.html").read_text()
+    assert main(["leaderboard", str(run)]) == 0
+    board = {r["controller"]: r for r in csv.DictReader(open(run / "leaderboard.csv"))}
+    st = read_sources([run])[0][0].standings
+    assert st.source == BOOTSTRAP
+    for c, r in board.items():
+        assert st.robustness_ci[c] == (float(r["robustness_ci_low"]), float(r["robustness_ci_high"]))
+        assert st.performance_ci[c] == (float(r["performance_ci_low"]), float(r["performance_ci_high"]))
+    assert main(["site", str(run), "--out", str(tmp_path / "s1")]) == 0
+    page = html.unescape((tmp_path / "s1" / "index.html").read_text())
+    assert "bootstrap intervals" in page
+    for c, r in board.items():
+        lo, hi = float(r["robustness_ci_low"]), float(r["robustness_ci_high"])
+        assert f"[{lo:.3f}, {hi:.3f}]" in page
+    # A board of other results (a score that is not these rows'): not its intervals.
+    text = (run / "leaderboard.csv").read_text().splitlines()
+    head = text[0].split(",")
+    cells = text[1].split(",")
+    cells[head.index("robustness_score")] = "0.123456"
+    (run / "leaderboard.csv").write_text("\n".join([text[0], ",".join(cells)] + text[2:]) + "\n")
+    assert read_sources([run])[0][0].standings.source == NORMAL

@@ -21,8 +21,8 @@ from ..report.labels import metric_label, plain
 from ..results import atomic_write_text
 from ..scores import NOMINAL_METRICS
 from ..style import controller_color, hex_color
-from .html import esc, link, num_cell, page, table
-from .sources import DatasheetSource, RunSource, wilson
+from .html import esc, interval_cell, link, num_cell, page, table
+from .sources import BOOTSTRAP, DatasheetSource, RunSource, wilson
 
 __all__ = ["build_site", "slug"]
 
@@ -113,13 +113,11 @@ class _Site:
             if only is not None and s.controller != only:
                 continue
             cells = [num_cell(s.rank, "d"), _td(_ctrl_link(s.controller, root)),
-                     num_cell(s.robustness, ".3f", st.robustness_ci[s.controller]),
-                     num_cell(s.performance, ".3f", st.performance_ci[s.controller])]
+                     interval_cell(s.robustness, *st.robustness_ci[s.controller]),
+                     interval_cell(s.performance, *st.performance_ci[s.controller])]
             for f in st.families:
                 k, n = s.families.get(f, (0, 0))
-                lo, hi = wilson(k, n)
-                cells.append(f'<td data-value="{s.family_rate(f)!r}">{s.family_rate(f):.2f} '
-                             f'<span class="ci">[{lo:.2f}, {hi:.2f}]</span></td>' if n else num_cell(math.nan))
+                cells.append(interval_cell(s.family_rate(f), *wilson(k, n), ".2f") if n else num_cell(math.nan))
             k, n = s.nominal_success
             cells.append(num_cell(k / n if n else math.nan, ".2f"))
             cells += [num_cell(s.nominal[m]) for m in NOMINAL_METRICS]
@@ -145,9 +143,13 @@ class _Site:
                         f"controller; flexbench {esc(r.meta.get('flexbench_version', '?'))}"
                         + (f", commit {esc(r.meta['git_commit'])}" if r.meta.get("git_commit") else "") + ".</p>")
             if r.standings is not None:
+                how = ("the board's bootstrap intervals, seeds and sweep points resampled (leaderboard.csv of "
+                       "this directory)" if r.standings.source == BOOTSTRAP else
+                       "normal approximation over the families' rates; Student t over the nominal episodes: this "
+                       "directory has no leaderboard.csv of these results, `flexbench leaderboard DIR` writes it")
                 body.append("<p class=note>Robustness and performance (docs/leaderboard.md) with their 95 % "
-                            "intervals (±: normal approximation over the families' rates; Student t over the nominal "
-                            "episodes); family columns: success rate [Wilson 95 % interval]. Click a header to sort.</p>")
+                            f"intervals ({esc(how)}); family columns: success rate [Wilson 95 % interval]. Click a "
+                            "header to sort.</p>")
                 body.append(self.leaderboard(r, ""))
                 body += [self.figure(p, "") for p in r.figures if p.stem.startswith("leaderboard")]
             else:

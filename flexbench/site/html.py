@@ -11,7 +11,7 @@ import html
 import math
 from collections.abc import Sequence
 
-__all__ = ["page", "table", "esc", "num_cell", "link"]
+__all__ = ["page", "table", "esc", "num_cell", "interval_cell", "link"]
 
 _CSS = """
 body{font:14px/1.45 system-ui,-apple-system,"Segoe UI",sans-serif;margin:0 auto;max-width:1180px;padding:0 18px 40px;color:#222}
@@ -62,6 +62,15 @@ def num_cell(x: float, fmt: str = ".3g", ci: float | None = None) -> str:
     text = "∞" if math.isinf(x) else format(x, fmt)
     extra = f' <span class="ci">± {format(ci, fmt)}</span>' if ci is not None and math.isfinite(ci) else ""
     return f'<td data-value="{x!r}">{esc(text)}{extra}</td>'
+
+
+def interval_cell(x: float, low: float, high: float, fmt: str = ".3f") -> str:
+    """A numeric cell that sorts by ``x``, with its 95 % interval ``[low, high]`` beside it."""
+    if x is None or not math.isfinite(x):
+        return num_cell(math.nan)
+    extra = (f' <span class="ci">[{format(low, fmt)}, {format(high, fmt)}]</span>'
+             if math.isfinite(low) and math.isfinite(high) else "")
+    return f'<td data-value="{x!r}">{esc(format(x, fmt))}{extra}</td>'
 
 
 def table(head: Sequence[str], rows: Sequence[Sequence[str]], table_id: str = "", sortable: bool = True) -> str:

@@ -3,9 +3,11 @@
 A run directory (``results.json``: ``flexbench run``) gives its rows, the per-scenario aggregates
 (:func:`flexbench.report.aggregate`: mean and 95 % half-width over the seeds) and, when its scenarios
 have families (a leaderboard run), the standings with 95 % intervals: the Wilson interval of each
-success rate, the normal-approximation interval of the robustness score (the mean of the families'
-rates, ``1.96 sqrt(sum p_f (1 - p_f) / n_f) / F``) and the Student-t interval of the performance
-score over the nominal episodes. A datasheet directory (``datasheet.csv``: ``flexbench datasheet``)
+success rate and, for both scores, the board's own bootstrap intervals (``leaderboard.csv``'s
+``robustness_ci_low/high`` and ``performance_ci_low/high``, written by ``flexbench leaderboard``
+from the same results) when the directory has them; otherwise the normal-approximation interval
+of the robustness score (the mean of the families' rates, ``1.96 sqrt(sum p_f (1 - p_f) / n_f) /
+F``) and the Student-t interval of the performance score over the nominal episodes. A datasheet directory (``datasheet.csv``: ``flexbench datasheet``)
 gives its rows. Both give their figures (``figures/*.png`` with their SVG and PDF).
 """
 
@@ -21,11 +23,11 @@ import numpy as np
 from ..errors import FlexbenchError, ResultsError
 from ..report import aggregate
 from ..report.aggregate import t95
-from ..report.leaderboard import leaderboard_of
+from ..report.leaderboard import CSV_NAME, leaderboard_of
 from ..results import read_rows
 from ..scores import NOMINAL, episode_performance
 
-__all__ = ["RunSource", "DatasheetSource", "Standings", "read_sources", "wilson"]
+__all__ = ["RunSource", "DatasheetSource", "Standings", "read_sources", "wilson", "BOOTSTRAP", "NORMAL"]
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -39,14 +41,23 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return c - h, c + h
 
 
+#: Where the standings' score intervals come from.
+BOOTSTRAP, NORMAL = "bootstrap", "normal"
+
+
 @dataclass
 class Standings:
-    """A leaderboard run's standings with their intervals (half-widths at 95 %)."""
+    """A leaderboard run's standings with their 95 % intervals ``(low, high)`` of both scores.
+
+    ``source`` is :data:`BOOTSTRAP` (leaderboard.csv's intervals) or :data:`NORMAL` (the normal and
+    Student-t approximations of this module, when the directory has no leaderboard.csv of these
+    results)."""
 
     table: list
     families: list[str]
-    robustness_ci: dict[str, float]
-    performance_ci: dict[str, float]
+    robustness_ci: dict[str, tuple[float, float]]
+    performance_ci: dict[str, tuple[float, float]]
+    source: str = NORMAL
 
 
 @dataclass
@@ -74,11 +85,35 @@ def _figures(path: Path) -> list[Path]:
     return sorted((path / "figures").glob("*.png")) if (path / "figures").is_dir() else []
 
 
+def _board_intervals(path: Path, table: list) -> tuple[dict, dict] | None:
+    """The bootstrap intervals of ``path/leaderboard.csv`` when it is the board of these standings
+    (the same controllers with the same scores), else None."""
+    p = path / CSV_NAME
+    cols = ("controller", "robustness_score", "performance_score", "robustness_ci_low", "robustness_ci_high",
+            "performance_ci_low", "performance_ci_high")
+    try:
+        with open(p, newline="", encoding="utf-8") as fh:
+            rows = {r.get("controller"): r for r in csv.DictReader(fh)}
+        values = {c: [float(r[k]) for k in cols[1:]] for c, r in rows.items()}
+    except (OSError, UnicodeDecodeError, csv.Error, KeyError, TypeError, ValueError):
+        return None                     # no board, or one of an older flexbench: the approximations
+    if set(values) != {s.controller for s in table}:
+        return None
+    for s in table:
+        rob, perf = values[s.controller][:2]
+        if not (math.isclose(rob, s.robustness, abs_tol=1e-12) and math.isclose(perf, s.performance, abs_tol=1e-12)):
+            return None                 # a board of other results (re-run since): not these intervals
+    return ({c: (v[2], v[3]) for c, v in values.items()}, {c: (v[4], v[5]) for c, v in values.items()})
+
+
 def _standings(path: Path) -> Standings | None:
     try:
         meta, table, families, scales, rows = leaderboard_of(path)
     except FlexbenchError:
         return None                     # not a leaderboard run: the site shows its aggregates only
+    board = _board_intervals(path, table)
+    if board is not None:
+        return Standings(table, families, board[0], board[1], BOOTSTRAP)
     rob, perf = {}, {}
     for s in table:
         var = 0.0
@@ -87,12 +122,14 @@ def _standings(path: Path) -> Standings | None:
             if n:
                 p = k / n
                 var += p * (1 - p) / n
-        rob[s.controller] = 1.96 * math.sqrt(var) / max(len(families), 1)
+        h = 1.96 * math.sqrt(var) / max(len(families), 1)
+        rob[s.controller] = (s.robustness - h, s.robustness + h)
         vals = [episode_performance(r, scales[r["scenario"]]) for r in rows
                 if r["controller"] == s.controller and r["family"] == NOMINAL]
         n = len(vals)
-        perf[s.controller] = t95(n) * float(np.std(vals, ddof=1)) / math.sqrt(n) if n > 1 else math.nan
-    return Standings(table, families, rob, perf)
+        h = t95(n) * float(np.std(vals, ddof=1)) / math.sqrt(n) if n > 1 else math.nan
+        perf[s.controller] = (s.performance - h, s.performance + h)
+    return Standings(table, families, rob, perf, NORMAL)
 
 
 def _run(path: Path) -> RunSource:
