@@ -143,12 +143,12 @@ class _Site:
                         f"controller; flexbench {esc(r.meta.get('flexbench_version', '?'))}"
                         + (f", commit {esc(r.meta['git_commit'])}" if r.meta.get("git_commit") else "") + ".</p>")
             if r.standings is not None:
-                how = ("the board's bootstrap intervals, seeds and sweep points resampled (leaderboard.csv of "
-                       "this directory)" if r.standings.source == BOOTSTRAP else
-                       "normal approximation over the families' rates; Student t over the nominal episodes: this "
-                       "directory has no leaderboard.csv of these results, `flexbench leaderboard DIR` writes it")
+                how = ("the board's bootstrap intervals, seeds and sweep points resampled, from this "
+                       "directory's leaderboard.csv" if r.standings.source == BOOTSTRAP else
+                       "normal approximation over the families' rates, Student t over the nominal episodes; this "
+                       "directory has no leaderboard.csv of these results, which `flexbench leaderboard DIR` writes")
                 body.append("<p class=note>Robustness and performance (docs/leaderboard.md) with their 95 % "
-                            f"intervals ({esc(how)}); family columns: success rate [Wilson 95 % interval]. Click a "
+                            f"intervals: {esc(how)}. Family columns: success rate [Wilson 95 % interval]. Click a "
                             "header to sort.</p>")
                 body.append(self.leaderboard(r, ""))
                 body += [self.figure(p, "") for p in r.figures if p.stem.startswith("leaderboard")]
