@@ -16,19 +16,21 @@ point k+1 (flexbench.score_stats.critical_levels). Its critical level lies betwe
 A level is a scenario built from the failed grid point's stored scenario with the swept axis set
 to the level (flexbench.sweeps.apply_point), so only that axis differs. The extra episodes are only
 those levels; they depend only on the run's scenarios, controllers and seeds, so critical.json is
-the same for any ``--jobs``. ``flexbench leaderboard`` uses it when it belongs to the run (the same
+the same for any ``--jobs``. A level whose identification experiment fails (a controller that
+needs one cannot run there) counts as failed. ``flexbench leaderboard`` uses it when it belongs to the run (the same
 suite hash and controllers) and falls back to the grid otherwise.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import ResultsError
+from .errors import IdentificationError, ResultsError
 from .report.leaderboard import CRITICAL_FILE, leaderboard_of
 from .results import atomic_write_text
 from .scenario import ControllerSpec, Suite, scenario_from_dict
@@ -147,6 +149,25 @@ def _level_scenario(stored: Mapping, base: str, key: str, value: float | int):
     return scenario_from_dict(apply_point(raw, ((key, value),), f"scenario {base!r}"))
 
 
+def _evaluate(suite: Suite, jobs: int, executor: str) -> list[dict]:
+    """The rows of ``suite``; when a level's identification experiment fails (a controller that
+    needs it cannot run there), each scenario alone, and one that cannot be identified gives rows of
+    status ``unidentified`` for its seeds: the level counts as failed, as an episode that errs would."""
+    from .runner import evaluate_suite
+
+    try:
+        return evaluate_suite(suite, jobs=jobs, executor=executor)
+    except IdentificationError:
+        rows = []
+        for s in suite.scenarios:
+            one = dataclasses.replace(suite, scenarios=(s,))
+            try:
+                rows += evaluate_suite(one, jobs=jobs, executor=executor)
+            except IdentificationError:
+                rows += [{"scenario": s.name, "status": "unidentified"} for _ in range(suite.seeds)]
+        return rows
+
+
 def bisect_run(out: Path, *, steps: int = BISECTION_STEPS, jobs: int = 1, executor: str = "process",
                progress: Callable[[str], None] | None = None) -> Path:
     """Bisect every bracket of the finished run in ``out`` and write ``out/critical.json``.
@@ -162,8 +183,6 @@ def bisect_run(out: Path, *, steps: int = BISECTION_STEPS, jobs: int = 1, execut
     progress : callable, optional
         Receives one line per step.
     """
-    from .runner import evaluate_suite
-
     if isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= 10:
         raise ResultsError(f"--bisect {steps!r}: must be a whole number of steps from 1 to 10")
     out = Path(out)
@@ -195,11 +214,11 @@ def bisect_run(out: Path, *, steps: int = BISECTION_STEPS, jobs: int = 1, execut
                           source=str(meta.get("source", "")), scenarios=tuple(scen.values()), controllers=(specs[c],),
                           seed=int(meta["seed"]), seeds=int(meta["seeds"]))
             rate: dict[str, list[int]] = {}
-            for r in evaluate_suite(suite, jobs=jobs, executor=executor):
+            for r in _evaluate(suite, jobs, executor):
                 k = rate.setdefault(r["scenario"], [0, 0])
-                k[0] += success(r, scale_of[r["scenario"]])
+                k[0] += r["status"] != "unidentified" and success(r, scale_of[r["scenario"]])
                 k[1] += 1
-                n_episodes += 1
+                n_episodes += r["status"] != "unidentified"
             for i, v in levels:
                 ok_n, n = rate[name_of[i]]
                 ok = passes(ok_n, n)

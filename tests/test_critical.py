@@ -84,3 +84,20 @@ def test_leaderboard_bisect_refines_the_critical_level(finished_run, tmp_path, c
     capsys.readouterr()
     assert main(["leaderboard", str(out)]) == 2
     assert "not a bisection of the critical level" in capsys.readouterr().err
+
+
+def test_a_level_that_cannot_be_identified_counts_as_failed(monkeypatch):
+    import flexbench.runner as runner
+    from flexbench.critical import _evaluate
+    from flexbench.errors import IdentificationError
+    from flexbench.scenario import ControllerSpec, Scenario, Suite
+
+    def fake(suite, **kw):
+        if any(s.name == "bad" for s in suite.scenarios):
+            raise IdentificationError("scenario 'bad': no elastic peak")
+        return [{"scenario": s.name, "status": "ok", "seed_index": k} for s in suite.scenarios for k in range(suite.seeds)]
+
+    monkeypatch.setattr(runner, "evaluate_suite", fake)
+    suite = Suite("s", "", "", (Scenario(name="good"), Scenario(name="bad")), (ControllerSpec("rigid"),), seeds=2)
+    rows = _evaluate(suite, 1, "serial")
+    assert [(r["scenario"], r["status"]) for r in rows] == [("good", "ok")] * 2 + [("bad", "unidentified")] * 2
