@@ -71,8 +71,9 @@ class Bracket:
 
 
 def level_at(low: float, high: float, f: float) -> float | int:
-    """The axis value at fraction ``f`` from ``low`` to ``high``: an integer (rounded) when both are
-    integers, geometric between positive values (the grids are close to geometric), else linear."""
+    """The axis value at fraction ``f`` from ``low`` to ``high``: linear and rounded to an integer when
+    both are integers (delays, encoder counts), else geometric between positive values (the grids
+    are close to geometric), else linear."""
     if isinstance(low, int) and isinstance(high, int) and not isinstance(low, bool):
         return int(round(low + f * (high - low)))
     if low > 0 and high > 0:
