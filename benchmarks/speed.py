@@ -186,23 +186,36 @@ def harness_overhead(n_steps: int = 5000, pairs: int = 15, model: str = "single_
     noise = plant.sensors.draw_noise(np.random.default_rng(0), n_steps)
     zero = Zero()
     zero.reset(_ctx(plant))
-    bare, loop, ratios = [], [], []
-    for _ in range(pairs):
+    def time_bare() -> float:
         mujoco.mj_resetData(m, d)
         t0 = time.perf_counter()
         for _ in range(n_steps):
             mujoco.mj_step(m, d, substeps)
-        b = time.perf_counter() - t0
+        return time.perf_counter() - t0
+
+    def time_harness() -> float:
         plant.reset(np.zeros(arm.n))
         t0 = time.perf_counter()
         run = run_loop(plant, zero.step, times, ref, noise)
         h = time.perf_counter() - t0
         assert run.status == "ok" and run.n_samples == n_steps, (run.status, run.message)
+        return h
+
+    bare, loop, ratios = [], [], []
+    for k in range(pairs):
+        # the order alternates between pairs, so that neither loop always runs first
+        if k % 2:
+            h = time_harness()
+            b = time_bare()
+        else:
+            b = time_bare()
+            h = time_harness()
         bare.append(b)
         loop.append(h)
         ratios.append(h / b)
+    q1, q3 = np.percentile(ratios, [25, 75])
     return {"bare_us": min(bare) / n_steps * 1e6, "harness_us": min(loop) / n_steps * 1e6,
-            "ratio": float(np.median(ratios))}
+            "ratio": float(np.median(ratios)), "ratio_q1": float(q1), "ratio_q3": float(q3)}
 
 
 def _ctx(plant: Plant):
