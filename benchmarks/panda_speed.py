@@ -14,7 +14,13 @@
    physics (a zero-torque BatchController in the same batches); target >= 0.7x.
 
 Episodes are cut to ``DURATION`` = 0.3 s (300 control steps) so that the whole script finishes on a loaded
-machine (a run with 1 s episodes did not in 25 min); the load average is printed before and after.
+machine (a run with 1 s episodes did not in 25 min); item 3 runs before item 2, whose lines are printed
+one controller at a time; the load average is printed before and after.
+
+    python benchmarks/panda_speed.py --interleave
+
+times item 3's bare physics and ``pd-gravity`` in turn instead (physics, pd-gravity, physics; one worker,
+three rounds), each round's ratio against the mean of the physics around it: how much the load moves it.
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from speed import controller_batch_cost, harness_overhead, throughput  # noqa: E402
 
+from flexbench.controllers import registry  # noqa: E402
 from flexbench.loading import load_suite  # noqa: E402
 
 
@@ -44,27 +51,41 @@ def seven_link(duration: float = DURATION):
     return dataclasses.replace(scen, duration=duration), specs
 
 
+def interleaved_rounds(rounds: int = 3) -> None:
+    """Item 3's two rates timed in turn, ``rounds`` times (see the module docstring)."""
+    scen, specs = seven_link()
+    print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
+    for r in range(rounds):
+        z = throughput("zero-batch", 64, 64, scenario=scen, workers=1)
+        p = throughput(specs["pd-gravity"], 64, 64, scenario=scen, workers=1)
+        z2 = throughput("zero-batch", 64, 64, scenario=scen, workers=1)
+        print(f"round {r}: physics {z:,.0f}  pd-gravity {p:,.0f}  physics {z2:,.0f} episode-steps/s: "
+              f"ratio {p / ((z + z2) / 2):.3f}", flush=True)
+
+
 def main() -> None:
     print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
     h = harness_overhead(n_steps=500, pairs=31, model="panda", substeps=4, gravity=False)
     step_us = h["bare_us"] / 4
     print(f"1. panda mj_step: {step_us:.2f} us (bare 1 ms period {h['bare_us']:.2f} us = 4 steps); "
           f"harness loop {h['harness_us']:.2f} us per period: ratio {h['ratio']:.3f} "
-          f"(quartiles of 31 pairs {h['ratio_q1']:.3f}-{h['ratio_q3']:.3f})")
+          f"(quartiles of 31 pairs {h['ratio_q1']:.3f}-{h['ratio_q3']:.3f})", flush=True)
     scen, specs = seven_link()
-    print(f"2. controller cost on seven-link 'joint' ({DURATION} s), us per step and in panda mj_steps "
-          f"({step_us:.2f} us):")
-    print(f"   {'controller':24s} {'B=1 us':>8s} {'mj_steps':>8s} {'B=64 us':>8s} {'mj_steps':>8s} {'ok/64':>6s}")
-    for name, (one, batched, ok) in controller_batch_cost(64, scenario=scen, specs=specs).items():
-        print(f"   {name:24s} {one:8.1f} {one / step_us:8.2f} {batched:8.2f} {batched / step_us:8.2f} {ok:6d}",
-              flush=True)
     phys = throughput("zero-batch", 64, 64, scenario=scen)
-    print(f"3. batched Monte Carlo, B = 64, 2 workers: bare physics {phys:,.0f} episode-steps/s")
+    print(f"3. batched Monte Carlo, B = 64, 2 workers: bare physics {phys:,.0f} episode-steps/s", flush=True)
     for name in ("pd-gravity", "stochastic"):
         rate = throughput(specs[name], 64, 64, scenario=scen)
         print(f"   {specs[name].name:18s} {rate:10,.0f} episode-steps/s = {rate / phys:.3f} x the physics", flush=True)
+    print(f"2. controller cost on seven-link 'joint' ({DURATION} s), us per step and in panda mj_steps "
+          f"({step_us:.2f} us):")
+    print(f"   {'controller':24s} {'B=1 us':>8s} {'mj_steps':>8s} {'B=64 us':>8s} {'mj_steps':>8s} {'ok/64':>6s}")
+    # one controller at a time, each line printed when it is measured (the slowest take minutes under load)
+    for name in sorted(n for n in registry() if n not in ("zero-batch", "policy", "remote")):
+        for _, (one, batched, ok) in controller_batch_cost(64, scenario=scen, specs=specs, names=[name]).items():
+            print(f"   {name:24s} {one:8.1f} {one / step_us:8.2f} {batched:8.2f} {batched / step_us:8.2f} {ok:6d}",
+                  flush=True)
     print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
 
 
 if __name__ == "__main__":
-    main()
+    interleaved_rounds() if sys.argv[1:] == ["--interleave"] else main()

@@ -129,17 +129,19 @@ def batched_benchmarks(B: int = 64) -> dict:
     return out
 
 
-def controller_batch_cost(B: int = 64, duration: float = 1.0, scenario=None, specs=None) -> dict:
+def controller_batch_cost(B: int = 64, duration: float = 1.0, scenario=None, specs=None, names=None) -> dict:
     """Every built-in controller's mean cost per control step (µs) at B = 1 (the per-episode path) and
     per episode-step in a batch of B, on ``scenario`` with the controller specs ``specs`` (name ->
-    ControllerSpec; default: the paper's nominal scenario cut to ``duration`` and its specs)."""
+    ControllerSpec; default: the paper's nominal scenario cut to ``duration`` and its specs); only the
+    controllers ``names`` when given."""
     import dataclasses
 
     base, specs = (scenario, specs or {}) if scenario is not None else _nominal(duration)
     res = {}
     # `policy` and `remote` run a trained policy or a client process given as a parameter: nothing to
     # time without one (benchmarks/remote_latency.py times the remote round trip)
-    for name in sorted(n for n in registry() if n not in ("zero-batch", "policy", "remote")):
+    for name in sorted(n for n in registry() if n not in ("zero-batch", "policy", "remote")
+                       and (names is None or n in names)):
         spec = specs.get(name, name)
         # the channels the controller needs besides the paper's theta and phi (tau_j for torque-passivity)
         need = tuple(c for c in make_controller(name).requires if c not in base.measurement.channels)
