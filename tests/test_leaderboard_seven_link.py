@@ -23,6 +23,9 @@ def _sweeps(suite):
 def test_the_panda_board_has_the_two_link_boards_families_sweeps_and_controllers():
     seven, two = load_suite("leaderboard-seven-link"), load_suite("leaderboard-two-link")
     a, b = _sweeps(seven), _sweeps(two)
+    # the drive family is on the planar boards only so far (docs/leaderboard.md, what was not done)
+    assert "drive" in b and "drive" not in a
+    b.pop("drive")
     assert {f: sorted(v) for f, v in a.items()} == {f: sorted(v) for f, v in b.items()}
     assert all(len(points) == 7 for f, sweeps in a.items() if f != NOMINAL for points in sweeps.values())
     assert [s.name for s in a[NOMINAL]["nominal"]] == ["nominal"]
