@@ -3,6 +3,8 @@ defaults in --help, a controller made with keyword arguments, the Gym env's rewa
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -110,3 +112,36 @@ def test_view_overlays_two_runs(tmp_path, monkeypatch, capsys):
     assert any("A" in x for x in parts) and any("B" in x for x in parts), parts
     assert main(["view", str(a), str(b), str(b)]) == 2
     assert main(["view", str(a), str(b / "rel.rrd")]) == 2
+
+
+def test_two_plug_ins_whose_hashed_colours_meet_differ_in_the_recording_and_the_site():
+    import hashlib
+    import itertools
+
+    from flexbench.arm import load_arm
+    from flexbench.episode import Episode
+    from flexbench.recording.layout import ViewOptions, plan
+    from flexbench.site.build import _Site
+    from flexbench.style import PLUGIN_COLORS, controller_color
+
+    def slot(name: str) -> int:      # as flexbench.style hashes a plug-in's name (SHA-256, 4 bytes)
+        return int.from_bytes(hashlib.sha256(name.encode()).digest()[:4], "big") % len(PLUGIN_COLORS)
+
+    a, b = next((x, y) for x, y in itertools.combinations((f"mine{i}" for i in range(100)), 2) if slot(x) == slot(y))
+    assert controller_color(a) == controller_color(b)          # alone, each its hashed colour
+
+    def ep(name: str) -> Episode:
+        z = np.zeros((1, 1))
+        return Episode("s", name, 0, "ok", "", 1.0, {"rms_error": 0.01}, np.zeros(1), z, z, z, z, z, z, z, z,
+                       np.zeros((1, 1)), ["theta1"], {}, np.zeros(1, dtype=np.int64), np.zeros((1, 2)), 0.001, 1.0)
+
+    (layout,) = plan([ep(a), ep(b)], {"s": load_arm("single_link")}, ["s"], None, ViewOptions())
+    colours = [e.color for e in layout.episodes]
+    assert len(set(colours)) == 2, colours
+
+    class Run:
+        meta = {"controllers": [a, b], "scenarios": []}
+
+    site = _Site([Run()], [], Path("unused"))
+    links = [site.ctrl_link(c, "") for c in (a, b)]
+    assert links[0].split('"sw" style="background:')[1][:7] != links[1].split('"sw" style="background:')[1][:7]

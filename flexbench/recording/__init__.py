@@ -35,7 +35,7 @@ are sanitized, see :func:`entity_part`):
 
 Every series of an episode is named by its label: the controller, with `` s{seed}`` only when the
 scenario records several seeds of that controller; all its lines have the controller's colour
-(:func:`flexbench.style.controller_color`, as in the report's figures). The series of a controller
+(:func:`flexbench.style.controller_colors` over the recording, as in the report's figures). The series of a controller
 that fails (:class:`ViewOptions`) carry ``visible_series = False`` (the torque: a faint colour), so
 the plots hide them by default and their legends keep them one click away. The side-view entities
 carry a static ``Transform3D`` scale (-1, -1, 1) that maps world (x, z) onto the 2D view seen from

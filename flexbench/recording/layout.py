@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..style import controller_color, rgb255
+from ..style import controller_colors, rgb255
 from .kinematics import reach
 from .names import Namer
 
@@ -176,7 +176,7 @@ class EpisodeLayout:
         Legend name: the controller, with `` s{seed}`` only when the scenario records several seeds
         of that controller.
     color : tuple of int
-        RGB 0..255: :func:`flexbench.style.controller_color`, lighter for a controller's later seeds.
+        RGB 0..255: :func:`flexbench.style.controller_colors` over the recording, lighter for a controller's later seeds.
     full : bool
         All series (True) or the compact summary (``e`` decimated, and the text).
     hidden : bool
@@ -389,12 +389,15 @@ def plan(episodes: Sequence[Episode], arms: Mapping[str, ArmModel], scenario_ord
         raise ValueError(f"write_recording: scenario(s) {', '.join(map(repr, missing))} of the episodes are "
                          f"not in scenario_order ({', '.join(map(repr, order)) or 'empty'})")
     scenario_parts = Namer()
-    return [_plan_scenario(name, "/" + scenario_parts(name), by_name[name], arms, full_series, options)
+    # one colour per controller over the whole recording (two plug-ins whose hashed colours meet differ)
+    colors = controller_colors(ep.controller for ep in episodes)
+    return [_plan_scenario(name, "/" + scenario_parts(name), by_name[name], arms, full_series, options, colors)
             for name in order]
 
 
 def _plan_scenario(name: str, root: str, episodes: list[Episode], arms: Mapping[str, ArmModel],
-                   full_series: Callable[[Episode], bool] | None, options: ViewOptions) -> ScenarioLayout:
+                   full_series: Callable[[Episode], bool] | None, options: ViewOptions,
+                   colors: Mapping[str, tuple[float, float, float]]) -> ScenarioLayout:
     controllers = Namer(reserved=SCENARIO_PARTS)
     seeds: dict[str, Namer] = {}
     count = Counter(ep.controller for ep in episodes)
@@ -405,7 +408,7 @@ def _plan_scenario(name: str, root: str, episodes: list[Episode], arms: Mapping[
         ctrl = controllers(ep.controller)
         seed = seeds.setdefault(ctrl, Namer())(f"seed{ep.seed}", unique=True)   # a repeated episode gets seed1_2
         label = ep.controller if count[ep.controller] == 1 else f"{ep.controller} s{ep.seed}"
-        color = _lighter(rgb255(controller_color(ep.controller)), index[ep.controller], count[ep.controller])
+        color = _lighter(rgb255(colors[ep.controller]), index[ep.controller], count[ep.controller])
         index[ep.controller] += 1
         full = True if full_series is None else bool(full_series(ep))
         entries.append(EpisodeLayout(ep, f"{root}/{ctrl}/{seed}", label, color, full, bool(reason), reason))

@@ -20,7 +20,7 @@ from ..metrics import METRICS
 from ..report.labels import metric_label, plain
 from ..results import atomic_write_text
 from ..scores import NOMINAL_METRICS
-from ..style import controller_color, hex_color
+from ..style import controller_color, controller_colors, hex_color
 from .html import esc, interval_cell, link, num_cell, page, table
 from .sources import BOOTSTRAP, DatasheetSource, RunSource, wilson
 
@@ -36,14 +36,6 @@ def slug(name: str) -> str:
 
 def _td(text: str, cls: str = "t") -> str:
     return f'<td class="{cls}">{text}</td>'
-
-
-def _swatch(c: str) -> str:
-    return f'<span class="sw" style="background:{hex_color(controller_color(c))}"></span>'
-
-
-def _ctrl_link(c: str, root: str) -> str:
-    return _swatch(c) + link(f"{root}controller/{slug(c)}.html", c)
 
 
 def _float(x: str) -> float:
@@ -71,6 +63,14 @@ class _Site:
             for row in d.rows:
                 if row["controller"] not in self.controllers:
                     self.controllers.append(row["controller"])
+        # the figures' colours: two plug-ins whose hashed colours meet get distinct ones
+        self.colors = controller_colors(self.controllers)
+
+    def ctrl_link(self, c: str, root: str) -> str:
+        """A controller's colour swatch and the link to its page."""
+        color = self.colors.get(c) or controller_color(c)
+        return (f'<span class="sw" style="background:{hex_color(color)}"></span>'
+                + link(f"{root}controller/{slug(c)}.html", c))
 
     def write(self, rel: str, text: str) -> None:
         p = self.out / rel
@@ -112,7 +112,7 @@ class _Site:
         for s in st.table:
             if only is not None and s.controller != only:
                 continue
-            cells = [num_cell(s.rank, "d"), _td(_ctrl_link(s.controller, root)),
+            cells = [num_cell(s.rank, "d"), _td(self.ctrl_link(s.controller, root)),
                      interval_cell(s.robustness, *st.robustness_ci[s.controller]),
                      interval_cell(s.performance, *st.performance_ci[s.controller])]
             for f in st.families:
@@ -131,7 +131,7 @@ class _Site:
             if (scenario and a["scenario"] != scenario) or (controller and a["controller"] != controller):
                 continue
             rows.append([_td(link(f"{root}scenario/{slug(a['scenario'])}.html", a["scenario"])),
-                         _td(_ctrl_link(a["controller"], root)), num_cell(a["n_ok"] / a["n"], ".2f")]
+                         _td(self.ctrl_link(a["controller"], root)), num_cell(a["n_ok"] / a["n"], ".2f")]
                         + [num_cell(a[f"{m}_mean"], ".3g", a[f"{m}_ci95"]) for m in _AGG_METRICS])
         return table(head, rows, "results")
 
@@ -168,7 +168,7 @@ class _Site:
         for row in d.rows:
             if controller and row["controller"] != controller:
                 continue
-            rows.append([_td(_ctrl_link(row["controller"], root)), _td(esc(row.get("scenario", ""))),
+            rows.append([_td(self.ctrl_link(row["controller"], root)), _td(esc(row.get("scenario", ""))),
                          _td(esc(row["pose"])), _td(esc(row.get("status", "")))]
                         + [num_cell(_float(row.get(k)), f) for k, _, f in cols] + [_td(esc(row.get("modes", "")))])
         return table(["controller", "scenario", "pose", "status"] + [h for _, h, _ in cols] + ["modes (f/ζ)"], rows,
@@ -222,7 +222,7 @@ class _Site:
         self.write(f"scenario/{slug(name)}.html", page(f"Scenario {name}", "".join(body), root))
 
     def lists(self) -> None:
-        rows = [[_td(_ctrl_link(c, ""))] for c in self.controllers]
+        rows = [[_td(self.ctrl_link(c, ""))] for c in self.controllers]
         self.write("controllers.html", page("Controllers", table(["controller"], rows, "controllers")))
         rows = [[_td(link(f"scenario/{slug(n)}.html", n)), _td(esc(s.get("family", ""))), _td(esc(r.name))]
                 for n, (r, s) in self.scenarios.items()]
