@@ -279,8 +279,8 @@ def evaluate_suite(suite: Suite, *, jobs: int = 1, executor: str = "process", ad
     try:
         if identified is None:
             identified = identify_suite(suite, ex, progress)
-        tasks = [dataclasses.replace(t, shaping=identified[t.scenario_index].to_dict()
-                                     if t.scenario_index in identified else None) for t in tasks]
+        shaping = {i: r.to_dict() for i, r in identified.items()}     # once per scenario, not per task
+        tasks = [dataclasses.replace(t, shaping=shaping.get(t.scenario_index)) for t in tasks]
         failures = 0
         steps = _Steps(ex, tasks)
         report = _reporter(progress, ex, steps)

@@ -54,7 +54,7 @@ def save_all(drawns: Sequence[Drawn], fig_dir: Path, jobs: int | None = None) ->
     results: list[list[Path] | Exception] = []
     with worker_pool(jobs) as pool:
         futures = [pool.submit(_save_pickled, b, str(fig_dir)) for b in blobs]
-        for d, b, fut in zip(drawns, blobs, futures):
+        for b, fut in zip(blobs, futures):
             try:
                 results.append(fut.result())
             except cf.process.BrokenProcessPool:     # a worker died: this figure is saved here

@@ -159,10 +159,11 @@ class LoopArrays:
         self.T = np.zeros((N, *b), dtype=np.int64)
         self.TEL = None if n_tel is None else np.zeros((N, *b, n_tel))
         self.ACT = None if plant.lag_actuators is None else np.zeros((N, *b, n))
-        self.Zf = None if z0 is None else np.empty((N + 1 + dm, *b, n))
+        self.Zf = self.Z = None
         if z0 is not None:
+            self.Zf = np.empty((N + 1 + dm, *b, n))
             self.Zf[:dm + 1] = z0
-        self.Z = None if z0 is None else self.Zf[dm:]
+            self.Z = self.Zf[dm:]
         self.hold = hold
 
 
