@@ -267,14 +267,16 @@ def suite_timings(jobs_suite: str = "paper-sweep") -> dict:
     return res
 
 
-def _timed_run(args: list[str], env: dict | None = None) -> tuple[float, float]:
+def _timed_run(args: list[str], env: dict | None = None, cwd: str | None = None) -> tuple[float, float]:
     """Wall and CPU seconds (user + system of the process and every worker it waited for) of
     ``flexbench ARGS`` in a fresh process."""
     import resource
 
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "flexbench.cli", *args], check=True, capture_output=True, env=env)
+    # From an empty directory (``cwd``): `python -m` puts the working directory before PYTHONPATH, so
+    # run from a checkout it would time that checkout whatever tree PYTHONPATH names.
+    subprocess.run([sys.executable, "-m", "flexbench.cli", *args], check=True, capture_output=True, env=env, cwd=cwd)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -292,13 +294,15 @@ def paper_timing(repeats: int = 5, baseline: str | None = None) -> dict:
     trees = {"this": None} | ({"baseline": baseline} if baseline else {})
     runs: dict[tuple[str, str], list[tuple[float, float]]] = {}
     with tempfile.TemporaryDirectory() as tmp:
+        cwd = Path(tmp) / "cwd"
+        cwd.mkdir()
         for r in range(repeats):
             for tree, src in trees.items():
-                env = None if src is None else {**os.environ, "PYTHONPATH": src}
+                env = {**os.environ, "PYTHONPATH": src or str(Path(__file__).resolve().parents[1])}
                 for kind, extra in (("full", []), ("episodes", ["--no-report", "--no-recording"])):
                     out = Path(tmp) / f"{tree}-{kind}-{r}"
                     runs.setdefault((tree, kind), []).append(
-                        _timed_run(["run", "paper", "--out", str(out), "--jobs", "2", *extra], env))
+                        _timed_run(["run", "paper", "--out", str(out), "--jobs", "2", *extra], env, cwd))
     res = {}
     for (tree, kind), ts in runs.items():
         for i, what in enumerate(("wall", "cpu")):

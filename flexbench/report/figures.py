@@ -27,6 +27,7 @@ import numpy as np
 
 from ..results import atomic_write
 from ..style import JOINT_STYLES, REFERENCE_COLOR, controller_color, controller_colors, ink_on, text_color
+from . import fonts
 from .aggregate import aggregate, axis_columns, base_scenario, controllers_in_order
 from .labels import FAILED, axis_label, axis_symbol, metric_label, plain
 
@@ -90,7 +91,7 @@ def _plt():
 @contextmanager
 def _style():
     plt = _plt()
-    with plt.rc_context(_RC):
+    with plt.rc_context({**_RC, **fonts.rc()}):
         yield plt
 
 
