@@ -39,6 +39,7 @@ METRICS = {
     "realtime_margin": "-",
     "torque_smoothness": "N m",
     "peak_torque_cmd": "N m",
+    "torque_cmd_ratio": "-",
     "torque_excess": "N m",
     "torque_rate": "N m/s",
     "rms_torque_needed": "N m",
@@ -46,8 +47,8 @@ METRICS = {
 }
 
 _TRACKING = ("rms_error", "max_error", "max_error_after_motion", "residual_oscillation", "rms_torque",
-             "peak_torque", "rms_deflection", "torque_smoothness", "peak_torque_cmd", "torque_excess", "torque_rate",
-             "rms_torque_needed", "torque_rate_needed")
+             "peak_torque", "rms_deflection", "torque_smoothness", "peak_torque_cmd", "torque_cmd_ratio", "torque_excess",
+             "torque_rate", "rms_torque_needed", "torque_rate_needed")
 
 
 def _trend_basis(s: np.ndarray) -> np.ndarray:
@@ -245,9 +246,10 @@ def episode_metrics(t: np.ndarray, theta: np.ndarray, theta_d: np.ndarray, tau: 
         The nominal elastic frequencies (rad/s): the band of ``residual_oscillation`` and the
         mechanical band of ``torque_rate`` (:data:`MECHANICAL_BAND`); without them both are NaN.
     torque_limit : ndarray, shape (n,), optional
-        The motors' limits (N m): ``torque_excess`` and ``torque_rate`` take the command clipped to
-        them (what the motor can follow; a command beyond is ``peak_torque_cmd``'s, the saturation
-        criterion's).
+        The motors' limits (N m): ``torque_cmd_ratio`` is the largest over joints of the peak
+        command over the joint's own limit (the saturation criterion's); ``torque_excess`` and
+        ``torque_rate`` take the command clipped to them (what the motor can follow). Without it
+        ``torque_cmd_ratio`` is NaN.
 
     Returns
     -------
@@ -270,8 +272,11 @@ def episode_metrics(t: np.ndarray, theta: np.ndarray, theta_d: np.ndarray, tau: 
         # over a strided view of its commands (bit-identical results for any batch size)
         cmd = np.ascontiguousarray(tau if tau_cmd is None else tau_cmd, dtype=float)
         out["peak_torque_cmd"] = float(np.abs(cmd).max())
+        out["torque_cmd_ratio"] = float("nan")
         if torque_limit is not None:
-            lim = np.asarray(torque_limit, dtype=float)
+            lim = np.broadcast_to(np.asarray(torque_limit, dtype=float), cmd.shape[1:])
+            # each joint against its own motor: a wrist's 12 N m is not judged by a shoulder's 87
+            out["torque_cmd_ratio"] = float(np.max(np.abs(cmd).max(axis=0) / lim)) if len(cmd) else float("nan")
             cmd = np.clip(cmd, -lim, lim)
         w_max = max(omegas) if len(omegas) else float("nan")
         if tau_needed is not None:

@@ -31,7 +31,7 @@ import numpy as np
 
 from .errors import ResultsError
 
-__all__ = ["SUCCESS", "PERFORMANCE", "CAUSES", "CAUSE_NAMES", "failure_causes", "Criterion", "Scale", "Standing", "NOMINAL", "success", "performance_terms",
+__all__ = ["SUCCESS", "FALLBACKS", "PERFORMANCE", "CAUSES", "CAUSE_NAMES", "failure_causes", "Criterion", "Scale", "Standing", "NOMINAL", "success", "performance_terms",
            "episode_performance", "family_scores", "standings", "scenario_scale", "NOMINAL_METRICS"]
 
 #: The family label of the nominal scenario (the performance score's; not a perturbation family).
@@ -39,7 +39,8 @@ NOMINAL = "nominal"
 
 #: Thresholds of the success criterion: an episode succeeds when its status is ``ok`` and
 #: ``metric <= fraction × scale`` for each entry (``|d|``: the path's displacement, the norm over
-#: joints; ``torque_limit``: the motor's, the largest over joints). A missing or NaN metric fails.
+#: joints; ``torque_limit``: the motor's, the largest over joints; ``1``: a ratio). A missing or NaN
+#: metric fails (but for the :data:`FALLBACKS` of older runs).
 SUCCESS: dict[str, tuple[float, str]] = {
     # At rest where the path ends, from the moment it ends: within 5 % of the move, the classic
     # settling band of a step response (here demanded from t_m on, not after a settling time: a
@@ -50,12 +51,16 @@ SUCCESS: dict[str, tuple[float, str]] = {
     # arm inside the settling band that still vibrates by more has not come to rest.
     "residual_oscillation": (0.01, "|d|"),
     # Torque authority kept: the torque the controller commanded never reached 95 % of the motor's
-    # limit (the 5 % a reserve for what the model does not know). Judged on the command, not on the
-    # applied torque: injected torque noise or a lag is the plant's, not the controller's saturation.
-    # (The rows hold max_i |tau_cmd,i| only: with unequal limits it is compared with the largest, a
-    # necessary condition for the weaker motors.)
-    "peak_torque_cmd": (0.95, "torque_limit"),
+    # limit (the 5 % a reserve for what the model does not know), each joint against its own motor
+    # (max_i max_t |tau_cmd,i| / tau_max,i). Judged on the command, not on the applied torque:
+    # injected torque noise or a lag is the plant's, not the controller's saturation.
+    "torque_cmd_ratio": (0.95, "1"),
 }
+
+#: Columns that runs before them lack, and how such a row's value is had from its older columns:
+#: ``torque_cmd_ratio`` as the criterion was then, the peak command over the largest limit (the
+#: same where every motor has the same limit; a necessary condition for the weaker motors otherwise).
+FALLBACKS = {"torque_cmd_ratio": lambda row, scale: _value(row, "peak_torque_cmd") / scale.torque_limit}
 
 
 @dataclass(frozen=True)
@@ -129,7 +134,9 @@ class Scale:
                 raise ResultsError(f"{name} = {v!r}: the leaderboard's thresholds need a finite value > 0")
 
     def of(self, per: str, row: Mapping | None = None) -> float:
-        """The scale ``per`` names: |d|, the torque limit, or the ``row``'s column ``per``."""
+        """The scale ``per`` names: |d|, the torque limit, 1, or the ``row``'s column ``per``."""
+        if per == "1":
+            return 1.0
         if per == "|d|":
             return self.displacement
         if per == "torque_limit":
@@ -145,7 +152,7 @@ def _value(row: Mapping, column: str) -> float:
 
 
 #: The cause of failure each threshold of :data:`SUCCESS` names (``status``: the episode did not finish).
-CAUSES = {"max_error_after_motion": "band", "residual_oscillation": "ringing", "peak_torque_cmd": "saturation"}
+CAUSES = {"max_error_after_motion": "band", "residual_oscillation": "ringing", "torque_cmd_ratio": "saturation"}
 #: Every cause, in the order of the leaderboard's ``fail_<cause>`` columns.
 CAUSE_NAMES = ("status", "band", "ringing", "saturation")
 
@@ -158,7 +165,7 @@ def failure_causes(row: Mapping, scale: Scale, thresholds: Mapping[str, tuple[fl
         return ["status"]
     out = []
     for column, (fraction, per) in thresholds.items():
-        v = _value(row, column)
+        v = _value(row, column) if column in row or column not in FALLBACKS else FALLBACKS[column](row, scale)
         if not (v <= fraction * scale.of(per)):        # NaN fails
             out.append(CAUSES.get(column, column))
     return out

@@ -29,8 +29,8 @@ def row(scenario="nominal", controller="a", family="nominal", status="ok", seed_
     r = {"scenario": scenario, "controller": controller, "family": family, "status": status, "seed": seed_index,
          "seed_index": seed_index, "rms_error": 0.001, "max_error_after_motion": 0.002,
          "residual_oscillation": 0.001, "peak_torque": 10.0, "rms_torque": 3.0, "torque_smoothness": 0.1,
-         "peak_torque_cmd": 10.0, "torque_excess": 0.5, "rms_torque_needed": 3.0, "torque_rate": 1.0,
-         "torque_rate_needed": 10.0, "n_joints": 1}
+         "peak_torque_cmd": 10.0, "torque_cmd_ratio": 0.2, "torque_excess": 0.5, "rms_torque_needed": 3.0,
+         "torque_rate": 1.0, "torque_rate_needed": 10.0, "n_joints": 1}
     r.update(metrics)
     return r
 
@@ -71,27 +71,38 @@ def test_torque_smoothness_is_an_episode_metric():
 
 def test_success_thresholds_are_the_declared_ones():
     assert SUCCESS == {"max_error_after_motion": (0.05, "|d|"), "residual_oscillation": (0.01, "|d|"),
-                       "peak_torque_cmd": (0.95, "torque_limit")}
+                       "torque_cmd_ratio": (0.95, "1")}
     assert success(row(), SCALE)
 
 
 @pytest.mark.parametrize("column, at", [("max_error_after_motion", 0.05), ("residual_oscillation", 0.01),
-                                        ("peak_torque_cmd", 47.5)])
+                                        ("torque_cmd_ratio", 0.95)])
 def test_success_edge_at_each_threshold(column, at):
     assert success(row(**{column: at}), SCALE)                        # met exactly: passes
     assert not success(row(**{column: math.nextafter(at, math.inf)}), SCALE)
     assert not success(row(**{column: float("nan")}), SCALE)          # cannot be verified: fails
     r = row()
     del r[column]
+    r.pop("peak_torque_cmd") if column == "torque_cmd_ratio" else None     # nor the older column it falls back on
     assert not success(r, SCALE)
 
 
 def test_success_thresholds_scale_with_displacement_and_limit():
     big = Scale(displacement=2.0, torque_limit=100.0)
-    r = row(max_error_after_motion=0.1, residual_oscillation=0.02, peak_torque_cmd=95.0)
+    r = row(max_error_after_motion=0.1, residual_oscillation=0.02)
     # saturation is judged on the command: an applied torque at the limit (injected noise) passes
-    assert success(row(peak_torque=50.0, peak_torque_cmd=12.0), SCALE)
+    assert success(row(peak_torque=50.0, peak_torque_cmd=12.0, torque_cmd_ratio=0.24), SCALE)
     assert success(r, big) and not success(r, SCALE)
+
+
+def test_rows_of_runs_before_the_per_joint_ratio_are_judged_as_then():
+    """A row without ``torque_cmd_ratio`` (a run before it): its peak command against the largest
+    limit, the criterion of then (FALLBACKS)."""
+    old = row()
+    del old["torque_cmd_ratio"]
+    assert success({**old, "peak_torque_cmd": 47.5}, SCALE)
+    assert not success({**old, "peak_torque_cmd": math.nextafter(47.5, math.inf)}, SCALE)
+    assert not success({**old, "peak_torque_cmd": float("nan")}, SCALE)
 
 
 @pytest.mark.parametrize("status", ["diverged", "error", "timeout"])
@@ -163,7 +174,7 @@ def test_performance_is_the_mean_over_nominal_seeds_and_breaks_ties():
         if r["controller"] == "b" and r["family"] == "n":
             r["status"] = "ok"
         if r["controller"] == "b" and r["family"] == "m" and r["scenario"] == "m1" and r["seed_index"] == 0:
-            r["peak_torque_cmd"] = 50.0
+            r["peak_torque_cmd"], r["torque_cmd_ratio"] = 50.0, 1.0
         if r["controller"] == "b" and r["family"] == "nominal" and r["seed_index"] == 1:
             r["status"] = "error"
     scales = {r["scenario"]: SCALE for r in rows}

@@ -241,3 +241,19 @@ def test_the_torque_cost_takes_the_command_up_to_the_limit():
                           finished=True, tau_cmd=cmd, tau_needed=need, omegas=[W_E], torque_limit=np.array([50.0]))
     assert out["peak_torque_cmd"] == 80.0
     assert out["torque_excess"] == pytest.approx(50.0, rel=1e-12)
+
+
+def test_the_saturation_ratio_is_each_joint_against_its_own_motor():
+    # A Panda-like pair of motors, 87 and 12 N m: a wrist command of 11.9 N m is 99 % of its motor's
+    # limit although it is 14 % of the largest; the ratio is the worse joint's.
+    m = 2000
+    t = np.arange(m) * DT
+    cmd = np.zeros((m, 2))
+    cmd[500, 0], cmd[700, 1] = 30.0, -11.9
+    z = np.zeros((m, 2))
+    out = episode_metrics(t, z, z, cmd, z, np.full(m, 1000), DT, 1.0, True, tau_cmd=cmd,
+                          torque_limit=np.array([87.0, 12.0]))
+    assert out["torque_cmd_ratio"] == pytest.approx(11.9 / 12.0, rel=1e-15)
+    assert out["peak_torque_cmd"] == 30.0 and 30.0 / 87.0 < 0.95 < out["torque_cmd_ratio"]
+    # without the limits the ratio is not known
+    assert math.isnan(episode_metrics(t, z, z, cmd, z, np.full(m, 1000), DT, 1.0, True)["torque_cmd_ratio"])

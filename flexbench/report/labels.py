@@ -33,6 +33,7 @@ METRIC_NAMES = {
     "tip_max_error": r"peak tip error $\|p - p_d\|$",
     "tip_residual_vibration": "residual tip vibration",
     "peak_torque_cmd": r"peak commanded torque $|\tau_i|$",
+    "torque_cmd_ratio": r"peak commanded torque over its motor's limit $|\tau_i| / \tau_{\max,i}$",
     "torque_excess": "torque beyond the need",
     "torque_rate": "torque rate beyond the need",
     "rms_torque_needed": r"RMS needed torque $\|\tau_{need}\|$",
@@ -53,6 +54,7 @@ METRIC_SHORT = {
     "tip_max_error": r"peak tip $\|p - p_d\|$",
     "tip_residual_vibration": "tip vibration",
     "peak_torque_cmd": r"peak cmd $|\tau_i|$",
+    "torque_cmd_ratio": r"cmd / limit",
     "torque_excess": "torque excess",
     "torque_rate": "torque rate excess",
 }

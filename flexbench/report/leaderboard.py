@@ -21,7 +21,7 @@ from ..files import read_text
 from ..metrics import METRICS
 from ..results import atomic_write_text, read_rows
 from ..score_stats import Intervals, bootstrap_intervals, critical_levels, failure_counts, rank_groups
-from ..scores import (CAUSE_NAMES, NOMINAL, NOMINAL_METRICS, PERFORMANCE, SUCCESS, Scale, Standing,
+from ..scores import (CAUSE_NAMES, FALLBACKS, NOMINAL, NOMINAL_METRICS, PERFORMANCE, SUCCESS, Scale, Standing,
                       performance_terms, scenario_scale, standings, success)
 from .labels import fmt, metric_label, plain
 
@@ -137,7 +137,8 @@ def leaderboard_of(out: Path, join: Sequence[Path] = ()) -> tuple[dict, list[Sta
     for other in join:
         meta, rows = _joined(out, meta, rows, Path(other))
     needed = (("family",) + tuple(c.column for c in PERFORMANCE)
-              + tuple(c.per for c in PERFORMANCE if c.per not in ("|d|", "torque_limit")) + tuple(SUCCESS) + ("n_joints",))
+              + tuple(c.per for c in PERFORMANCE if c.per not in ("|d|", "torque_limit"))
+              + tuple(c for c in SUCCESS if c not in FALLBACKS) + ("n_joints",))
     missing = [c for c in needed if any(c not in r for r in rows)]
     if missing:
         what = ("give every scenario a family (family = \"nominal\" or a perturbation family; docs/leaderboard.md)"
@@ -260,9 +261,20 @@ def _criterion_text(scale: Scale) -> str:
         unit = METRICS[column]
         limit = fraction * scale.of(per)
         name = plain(metric_label(column)).rsplit(" (", 1)[0]
+        if per == "1":
+            parts.append(f"{name} ≤ {fraction:g}")
+            continue
         rel = "|d|" if per == "|d|" else "the torque limit"
         parts.append(f"{name} ≤ {fraction:g} × {rel} ({fmt(limit)} {unit})")
     return "status `ok`, " + ", ".join(parts)
+
+
+def _fallback_text(rows: Sequence[dict]) -> str:
+    """What leaderboard.md says of rows from runs before a column of the criterion (``FALLBACKS``)."""
+    old = [c for c in FALLBACKS if c in SUCCESS and any(c not in r for r in rows)]
+    return "".join(f" {sum(c not in r for r in rows)} rows have no `{c}` (a run before it): for them "
+                   "the peak command is compared with the largest motor limit, the criterion of then (the "
+                   "same where the motors' limits are equal)." for c in old)
 
 
 def _performance_text(scale: Scale, row: dict) -> str:
@@ -322,7 +334,8 @@ def markdown_text(meta: dict, table: Sequence[Standing], families: Sequence[str]
               "criterion and formulas: docs/leaderboard.md.", ""]
     lines += ["**Success of an episode**: " + _criterion_text(scale)
               + f" (nominal scenario `{nominal}`: |d| = {fmt(scale.displacement)} rad, torque limit "
-              f"{fmt(scale.torque_limit)} N m; every scenario is judged against its own |d| and limit).", "",
+              f"{fmt(scale.torque_limit)} N m; every scenario is judged against its own |d| and limit)."
+              + _fallback_text(rows), "",
               f"**Robustness** = the mean, with equal weights, of the {len(families)} families' success rates ("
               + ", ".join(f"`{f}` {n_scen[f]} scenario(s)" for f in families) + "). "
               f"**Performance** = the mean over the episodes of `{nominal}` of success × [1 − (1/n) Σ tanh(π w_i "
