@@ -283,13 +283,23 @@ class NominalModel:
 _COMPILED: dict[tuple, tuple] = {}
 
 
-class InverseDynamics:
-    """Link inverse dynamics of B nominal models at k states each, in one ``mj_inverse`` call.
+#: Most arm copies in one compiled evaluation model. Composing copies with MjSpec costs more than
+#: linearly in their number (the Panda: 0.4 s for 64 copies, 1.7 s for 128, 9.9 s for 256), and a
+#: batch of 64 Panda episodes at the Jacobians' 28 states each would be 1,792 copies, most of an hour
+#: to compile; above this many the models are evaluated in groups, one ``mj_inverse`` per group.
+MAX_COPIES = 64
+_CACHE_SIZE = 128
 
-    The evaluation runs on one MjModel with ``B * k`` copies of the arms (copy ``b * k + j`` is a copy
-    of ``models[b]``, :func:`flexbench.arm.batch_model`), with the rotors tied to their carriers as in
-    :meth:`NominalModel.link_torque`: ``f = J_l(theta) theta'' + n(theta, theta')``. Each copy is
-    computed by MuJoCo independently of the others, so row ``b`` does not depend on the other rows.
+
+class InverseDynamics:
+    """Link inverse dynamics of B nominal models at k states each, in one ``mj_inverse`` call per
+    group of at most :data:`MAX_COPIES` copies.
+
+    The evaluation runs on MjModels with copies of the arms (copy ``b * k + j`` of a group is a copy
+    of its ``b``-th model, :func:`flexbench.arm.batch_model`), with the rotors tied to their carriers as
+    in :meth:`NominalModel.link_torque`: ``f = J_l(theta) theta'' + n(theta, theta')``. Each copy is
+    computed by MuJoCo independently of the others, so row ``b`` does not depend on the other rows
+    nor on the grouping.
 
     Parameters
     ----------
@@ -298,6 +308,42 @@ class InverseDynamics:
     k : int
         States per model and call.
     """
+
+    def __init__(self, models: Sequence[NominalModel], k: int) -> None:
+        models = tuple(models)
+        per = max(1, MAX_COPIES // int(k))           # models per group
+        self.B, self.k = len(models), int(k)
+        self.parts = [(b, min(b + per, self.B), _Copies(models[b:b + per], k)) for b in range(0, self.B, per)]
+        self.n = self.parts[0][2].n
+
+    def __call__(self, theta: np.ndarray, theta_dot: np.ndarray, theta_ddot: np.ndarray,
+                 out: np.ndarray | None = None, inertia_out: np.ndarray | None = None) -> np.ndarray:
+        """``J_l(theta) theta'' + n(theta, theta')`` (N m) at every state.
+
+        Parameters
+        ----------
+        theta, theta_dot, theta_ddot : ndarray, shape (B, k, n)
+        out : ndarray, shape (B, k, n), optional
+            Receives the torques.
+        inertia_out : ndarray, shape (B, n, n), optional
+            Receives J_l (kg m^2) at each model's first state.
+
+        Returns
+        -------
+        ndarray, shape (B, k, n)
+        """
+        if len(self.parts) == 1:
+            return self.parts[0][2](theta, theta_dot, theta_ddot, out, inertia_out)
+        if out is None:
+            out = np.empty((self.B, self.k, self.n))
+        for lo, hi, part in self.parts:
+            part(theta[lo:hi], theta_dot[lo:hi], theta_ddot[lo:hi], out[lo:hi],
+                 None if inertia_out is None else inertia_out[lo:hi])
+        return out
+
+
+class _Copies:
+    """:class:`InverseDynamics` of a group: its models' ``B * k`` copies in one compiled MjModel."""
 
     def __init__(self, models: Sequence[NominalModel], k: int) -> None:
         self.models = tuple(models)
@@ -311,8 +357,8 @@ class InverseDynamics:
         cached = _COMPILED.get(key)
         if cached is None:
             cached = self._compile()
-            if len(_COMPILED) >= 16:
-                _COMPILED.clear()
+            if len(_COMPILED) >= _CACHE_SIZE:
+                _COMPILED.pop(next(iter(_COMPILED)))     # the oldest
             _COMPILED[key] = cached
         _, self.model, self._zero_entries, self._M_index = cached
         self.data = mujoco.MjData(self.model)

@@ -799,3 +799,23 @@ def test_pd_gravity_requires_phi():
     assert "phi" in ep.message and "pd-gravity" in ep.message
     with pytest.raises(ParameterError, match="needs the measurement channel"):
         make_controller("pd-gravity").reset(make_context(NominalModel.build("single_link")))
+
+
+def test_inverse_dynamics_in_groups_gives_the_bits_of_one_model(two, monkeypatch):
+    """Above MAX_COPIES copies the models are evaluated in groups (composing thousands of copies
+    would take most of an hour: a batch of 64 Panda episodes' Jacobians); every row is the same bits
+    as in one compiled model, inertia included."""
+    import flexbench.nominal as nominal
+
+    rng = np.random.default_rng(17)
+    B, k = 5, 3
+    th, thd, thdd = (rng.normal(size=(B, k, 2)) for _ in range(3))
+    results = []
+    for cap in (10_000, 4, 7):                         # one model; one model per group; two per group
+        monkeypatch.setattr(nominal, "MAX_COPIES", cap)
+        ev = NominalBatch([two] * B).evaluator(k)
+        assert len(ev.parts) == {10_000: 1, 4: 5, 7: 3}[cap]
+        J = np.zeros((B, 2, 2))
+        results.append((ev(th, thd, thdd, inertia_out=J), J))
+    for f, J in results[1:]:
+        assert np.array_equal(f, results[0][0]) and np.array_equal(J, results[0][1])
