@@ -209,15 +209,30 @@ class NominalModel:
         """Motor angles phi that hold the links at rest at ``theta``: ``theta + K^-1 G(theta)`` (rad)."""
         return theta + self.gravity(theta) / self.K
 
-    def linearization(self, theta: np.ndarray, h: float = 1e-6) -> np.ndarray:
-        """State matrix of the *elastic* model linearised at rest at ``theta`` (links at ``theta``,
-        motors at :meth:`rest_state`): ``d/dt [q; q'] = A [q; q']`` in MuJoCo's coordinates,
-        shape (2 nv, 2 nv), by central differences of ``mj_forward``."""
+    def _held_at_rest(self, theta: np.ndarray) -> mujoco.MjData:
+        """A scratch ``MjData`` at rest at ``theta`` (links at ``theta``, motors at :meth:`rest_state`)
+        with the motor torques that hold it applied (``qfrc_applied`` on the rotor hinges, from inverse
+        dynamics at rest): the equilibrium the arm is held in, so that ``qacc`` is zero there."""
         m, arm = self.model, self.arm
         d = mujoco.MjData(m)
-        q0 = np.zeros(m.nq)
-        q0[arm.theta_qpos] = theta
-        q0[arm.phi_qpos] = self.rest_state(theta)
+        d.qpos[arm.theta_qpos] = theta
+        d.qpos[arm.phi_qpos] = self.rest_state(theta)
+        mujoco.mj_inverse(m, d)
+        d.qfrc_applied[arm.phi_dof] = d.qfrc_inverse[arm.phi_dof]
+        mujoco.mj_forward(m, d)
+        return d
+
+    def linearization(self, theta: np.ndarray, h: float = 1e-6) -> np.ndarray:
+        """State matrix of the *elastic* model linearised at rest at ``theta`` (links at ``theta``,
+        motors at :meth:`rest_state`, held there by the motor torques): ``d/dt [q; q'] = A [q; q']`` in
+        MuJoCo's coordinates, shape (2 nv, 2 nv), by central differences of ``mj_forward``.
+
+        The holding torques matter where the mass matrix depends on the pose (more than one link):
+        without them the point is no equilibrium, and ``d(M^-1)/dq`` times the unbalanced spring
+        torque on the rotors enters ``A`` as a spurious stiffness."""
+        m = self.model
+        d = self._held_at_rest(theta)
+        q0 = d.qpos.copy()
         nv = m.nv
 
         def acc(q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -242,13 +257,9 @@ class NominalModel:
         With :meth:`linearization`, a generalized impulse ``p`` (N m s) at rest starts the linear
         model from ``[0; M^-1 p]``.
         """
-        m, arm = self.model, self.arm
-        d = mujoco.MjData(m)
-        d.qpos[arm.theta_qpos] = theta
-        d.qpos[arm.phi_qpos] = self.rest_state(theta)
-        mujoco.mj_forward(m, d)
+        m = self.model
         M = np.zeros((m.nv, m.nv))
-        mujoco.mj_fullM(m, d, M)
+        mujoco.mj_fullM(m, self._held_at_rest(theta), M)
         return M
 
     def elastic_modes(self, theta: np.ndarray, h: float = 1e-6) -> list[tuple[float, float, np.ndarray]]:

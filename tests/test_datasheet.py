@@ -4,12 +4,17 @@ pd-gravity on the single link, held at a pose: the loop broken at the motor torq
 ``L(z) = (k_p + k_d D(z)) P(z)`` with ``P`` the zero-order-hold discretisation of the closed-form
 motor-torque-to-motor-angle transfer of the two-inertia link (gravity's gradient C_G cos(theta0) on the
 link) and ``D`` the Tustin dirty derivative; nothing of flexbench's model or controller code is used.
+On the two-link arm (no closed form) the model-based loop's plant is checked against central
+differences of MuJoCo's own step of the real arm held at the pose, and the measured loop against it.
 """
 
 from __future__ import annotations
 
 import math
 
+import dataclasses
+
+import mujoco
 import numpy as np
 import pytest
 from scipy.signal import cont2discrete
@@ -18,11 +23,12 @@ from flexbench.cli import main
 from flexbench.datasheet.excitation import design_multisine
 from flexbench.datasheet.experiment import Pose, Protocol, measure
 from flexbench.datasheet.frf import estimate
-from flexbench.datasheet.linear import model_error
+from flexbench.datasheet.linear import TOLERANCE, model_error, plant_state_space
 from flexbench.datasheet.margins import margins
 from flexbench.datasheet.sheet import _analyse
 from flexbench.measurement import MeasurementSpec
-from flexbench.arm import ArmOverrides
+from flexbench.arm import ArmOverrides, load_arm
+from flexbench.nominal import NominalModel
 from flexbench.scenario import ControllerSpec, Scenario
 
 from single_link_params import B_L, B_M, C_G, J_L, J_M
@@ -125,6 +131,70 @@ def _closed_loop_elastic_damping(theta0: float) -> float:
     lam = lam[lam.imag > 1.0]
     fast = lam[np.argmax(np.abs(lam))]
     return float(-fast.real / abs(fast))
+
+
+def _held_step_jacobians(arm, theta: np.ndarray, h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """``(A, B)`` of one control period of MuJoCo's own step (the model's RK4) of ``arm`` about rest at
+    ``theta`` held by its motors (the equilibrium built here from inverse dynamics with the rotors
+    locked to their links), by central differences: ``[dq; dv]_{k+1} = A [dq; dv]_k + B du_k``."""
+    m = arm.model
+    d = mujoco.MjData(m)
+    d.qpos[arm.theta_qpos] = theta
+    d.qpos[arm.phi_qpos] = theta
+    mujoco.mj_inverse(m, d)
+    g = d.qfrc_inverse[arm.theta_dof].copy()            # what the springs carry at rest
+    q0 = d.qpos.copy()
+    q0[arm.phi_qpos] = theta + g / arm.stiffness
+    u0 = np.zeros(m.nu)
+    u0[arm.actuators] = g                               # the motors hold the springs' torque (gear 1)
+    nv = m.nv
+
+    def step(dq: np.ndarray, dv: np.ndarray, du: np.ndarray) -> np.ndarray:
+        e = mujoco.MjData(m)
+        e.qpos[:], e.qvel[:], e.ctrl[:] = q0 + dq, dv, u0 + du
+        for _ in range(int(round(DT / m.opt.timestep))):
+            mujoco.mj_step(m, e)
+        return np.concatenate([e.qpos - q0, e.qvel])
+
+    zq, zu = np.zeros(nv), np.zeros(m.nu)
+    assert np.abs(step(zq, zq, zu)).max() < 1e-12       # an equilibrium
+    A, B = np.zeros((2 * nv, 2 * nv)), np.zeros((2 * nv, m.nu))
+    for j in range(nv):
+        e = np.eye(nv)[j] * h
+        A[:, j] = (step(e, zq, zu) - step(-e, zq, zu)) / (2 * h)
+        A[:, nv + j] = (step(zq, e, zu) - step(zq, -e, zu)) / (2 * h)
+    for j in range(m.nu):
+        e = np.eye(m.nu)[j] * h
+        B[:, j] = (step(zq, zq, e) - step(zq, zq, -e)) / (2 * h)
+    return A, B[:, arm.actuators]
+
+
+def test_two_link_model_plant_is_mujoco_step_linearised_at_the_held_pose():
+    # the datasheet's model-based plant (NominalModel.linearization, ZOH) against MuJoCo's step of the
+    # same arm, at a pose where gravity loads both springs and the mass matrix depends on theta2
+    # (linearised without the motors' holding torques, A was off by 7e-4 in d theta2'/d theta2)
+    ov = ArmOverrides(eps=EPS)
+    theta = np.array([0.5, 0.25])
+    nominal = NominalModel.build("two_link", ov)
+    Ad, Bd, _, _ = plant_state_space(nominal, theta, MeasurementSpec(("theta", "phi")).layout(2), DT)
+    A, B = _held_step_jacobians(load_arm("two_link", ov), theta)
+    assert np.abs(Ad - A).max() < 1e-6
+    assert np.abs(Bd - B).max() < 1e-8
+
+
+def test_two_link_pd_gravity_model_based_loop_agrees_with_the_measured():
+    # the real arm is the nominal one: the model-based loop is the measured one within TOLERANCE at a
+    # pose with gravity (it was 0.047 off on joint 2 before the fix); what remains is the arm's
+    # nonlinearity, proportional to the excitation's amplitude (halving it nearly halves the error)
+    sc = Scenario("hold", model="two_link", plant=ArmOverrides(eps=EPS),
+                  measurement=MeasurementSpec(("theta", "phi"), 1e-4))
+    errors = []
+    for rms in (0.1, 0.05):
+        sheet = _analyse(sc, ControllerSpec("pd-gravity"), Pose("mid", 0.5), dataclasses.replace(FAST, torque_rms=rms))
+        assert sheet.status == "ok" and sheet.distortion < 0.03
+        errors.append(sheet.model_error)
+    assert errors[1] < TOLERANCE
+    assert errors[1] < 0.65 * errors[0]
 
 
 def test_an_unstable_loop_is_reported_growing_not_measured():
