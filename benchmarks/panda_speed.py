@@ -17,9 +17,9 @@ Episodes are cut to ``DURATION`` = 0.3 s (300 control steps) so that the whole s
 machine (a run with 1 s episodes did not in 25 min); item 3 runs before item 2, whose lines are printed
 one controller at a time; the load average is printed before and after.
 
-    python benchmarks/panda_speed.py --interleave
+    python benchmarks/panda_speed.py --interleave [CONTROLLER]
 
-times item 3's bare physics and ``pd-gravity`` in turn instead (physics, pd-gravity, physics; one worker,
+times item 3's bare physics and CONTROLLER (default ``pd-gravity``) in turn instead (physics, it, physics; one worker,
 three rounds), each round's ratio against the mean of the physics around it: how much the load moves it.
 """
 
@@ -51,15 +51,16 @@ def seven_link(duration: float = DURATION):
     return dataclasses.replace(scen, duration=duration), specs
 
 
-def interleaved_rounds(rounds: int = 3) -> None:
-    """Item 3's two rates timed in turn, ``rounds`` times (see the module docstring)."""
+def interleaved_rounds(rounds: int = 3, name: str = "pd-gravity") -> None:
+    """Item 3's two rates timed in turn, ``rounds`` times (see the module docstring); ``name`` the
+    controller (a registry name of the suite's specs, default pd-gravity)."""
     scen, specs = seven_link()
     print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
     for r in range(rounds):
         z = throughput("zero-batch", 64, 64, scenario=scen, workers=1)
-        p = throughput(specs["pd-gravity"], 64, 64, scenario=scen, workers=1)
+        p = throughput(specs[name], 64, 64, scenario=scen, workers=1)
         z2 = throughput("zero-batch", 64, 64, scenario=scen, workers=1)
-        print(f"round {r}: physics {z:,.0f}  pd-gravity {p:,.0f}  physics {z2:,.0f} episode-steps/s: "
+        print(f"round {r}: physics {z:,.0f}  {name} {p:,.0f}  physics {z2:,.0f} episode-steps/s: "
               f"ratio {p / ((z + z2) / 2):.3f}", flush=True)
 
 
@@ -88,4 +89,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    interleaved_rounds() if sys.argv[1:] == ["--interleave"] else main()
+    if sys.argv[1:2] == ["--interleave"]:
+        interleaved_rounds(name=sys.argv[2] if len(sys.argv) > 2 else "pd-gravity")
+    else:
+        main()

@@ -417,20 +417,7 @@ class _Copies:
 
     def __call__(self, theta: np.ndarray, theta_dot: np.ndarray, theta_ddot: np.ndarray,
                  out: np.ndarray | None = None, inertia_out: np.ndarray | None = None) -> np.ndarray:
-        """``J_l(theta) theta'' + n(theta, theta')`` (N m) at every state.
-
-        Parameters
-        ----------
-        theta, theta_dot, theta_ddot : ndarray, shape (B, k, n)
-        out : ndarray, shape (B, k, n), optional
-            Receives the torques.
-        inertia_out : ndarray, shape (B, n, n), optional
-            Receives J_l (kg m^2) at each model's first state.
-
-        Returns
-        -------
-        ndarray, shape (B, k, n)
-        """
+        """:meth:`InverseDynamics.__call__` for this group's models (shapes with its B)."""
         qpos = self._qpos
         qpos[..., self._th_q] = theta
         qpos[..., self._ph_q] = theta
