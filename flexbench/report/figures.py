@@ -51,6 +51,9 @@ _RC = {
     # Reproducible files: the same data gives the same bytes (no dates, fixed SVG ids), and text in
     # the PDF stays text (Type 42 fonts).
     "svg.hashsalt": "flexbench", "pdf.fonttype": 42, "savefig.dpi": _DPI,
+    # a report draws all its figures before its pool saves them (flexbench.report.saving): a board's
+    # 30 sweeps are 30 open figures by design, not a leak to warn of
+    "figure.max_open_warning": 0,
 }
 _METADATA = {"png": {"Software": None}, "svg": {"Date": None}, "pdf": {"CreationDate": None, "ModDate": None}}
 #: Spread (max / min) of positive values above which an axis is logarithmic.
@@ -393,9 +396,24 @@ def _point(v):
     return tuple(v) if isinstance(v, list) else v
 
 
+#: Per-joint points with more values than this are labelled by their range over the joints.
+_JOINTS_SPELLED = 2
+
+
 def _text(v) -> str:
-    """A sweep point as a tick label: ``0.5``, or ``0.5/0.25`` for one value per joint."""
-    return "/".join(f"{x:g}" for x in v) if isinstance(v, tuple) else f"{v:g}"
+    """A sweep point as a tick label: ``0.5``; ``0.5/0.25`` for one value per joint of two; for more
+    joints the range over them, ``0.076–0.32`` (seven values side by side are unreadable)."""
+    if not isinstance(v, tuple):
+        return f"{v:g}"
+    if len(v) <= _JOINTS_SPELLED:
+        return "/".join(f"{x:g}" for x in v)
+    return f"{min(v):.2g}–{max(v):.2g}"
+
+
+def _axis_text(axis: str, values: Sequence) -> str:
+    """The swept axis's label, saying when its ticks are ranges over the joints."""
+    wide = any(isinstance(v, tuple) and len(v) > _JOINTS_SPELLED for v in values)
+    return axis_label(axis) + (" (per joint: min–max over the joints)" if wide else "")
 
 
 def _values_axis(ax, values: Sequence, log: bool) -> None:
@@ -511,7 +529,7 @@ def iter_robustness_figures(rows: Sequence[dict], judge=None, upper=None) -> Ite
                 handles.append(_proxy(color="0.3", ls="none", marker="x", ms=6, mew=1.3))
                 labels.append("some (or, on the top edge,\nall) episodes failed")
                 legend_ax.legend(handles, labels, loc="center", fontsize=7)
-                fig.supxlabel(axis_label(axis), fontsize=8)
+                fig.supxlabel(_axis_text(axis, xs), fontsize=8)
             name = f"robustness_{base}_{axis.removeprefix('axis_')}"
             caption = (f"Each metric against {plain(axis_label(axis))}, one line per controller (mean over "
                        "its finished episodes" + ("" if len(combos) > 1 else ", shaded: 95 % confidence band")
