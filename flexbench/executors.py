@@ -25,6 +25,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -99,32 +100,56 @@ def _watch_parent(pid: int, period: float = 0.5) -> None:
     threading.Thread(target=watch, name="flexbench-parent-watchdog", daemon=True).start()
 
 
-def limit_blas_threads(n: int = 1) -> int:
-    """Set the thread count of every OpenBLAS already loaded in this process (numpy's and scipy's);
-    returns how many were set. A forked worker inherits its parent's BLAS thread pools, which the
-    ``*_NUM_THREADS`` variables no longer change; tiny LAPACK calls (an LQR design's Riccati solve)
-    run ~10x slower on a busy machine with threads that wait for a core."""
+def _openblas_calls(kind: str) -> list:
+    """``openblas_<kind>_num_threads`` of every OpenBLAS loaded in this process (numpy's and scipy's
+    each bring one), as ctypes functions; empty off Linux."""
     if not sys.platform.startswith("linux"):
-        return 0
+        return []
     try:
         with open("/proc/self/maps") as f:
             paths = {line.split()[-1] for line in f if "openblas" in line.lower() and line.rstrip().endswith(".so")}
     except OSError:
-        return 0
-    done = 0
+        return []
+    found = []
     for path in sorted(paths):
         try:
             lib = ctypes.CDLL(path)
         except OSError:
             continue
-        for sym in ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
-                    "openblas_set_num_threads64_", "openblas_set_num_threads"):
+        for sym in (f"scipy_openblas_{kind}_num_threads64_", f"scipy_openblas_{kind}_num_threads",
+                    f"openblas_{kind}_num_threads64_", f"openblas_{kind}_num_threads"):
             fn = getattr(lib, sym, None)
             if fn is not None:
-                fn(int(n))
-                done += 1
+                found.append(fn)
                 break
-    return done
+    return found
+
+
+def limit_blas_threads(n: int = 1) -> int:
+    """Set the thread count of every OpenBLAS already loaded in this process (numpy's and scipy's);
+    returns how many were set. A forked worker inherits its parent's BLAS thread pools, which the
+    ``*_NUM_THREADS`` variables no longer change; tiny LAPACK calls (an LQR design's Riccati solve)
+    run ~10x slower on a busy machine with threads that wait for a core."""
+    setters = _openblas_calls("set")
+    for fn in setters:
+        fn(int(n))
+    return len(setters)
+
+
+@contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """Every loaded OpenBLAS on one thread inside the block, its count restored after. For a
+    controller's set-up LAPACK (a Riccati solve) in a process that has more: after a threaded call
+    OpenBLAS's idle threads spin for ~0.1 s, taking a core from the control steps that follow."""
+    setters, getters = _openblas_calls("set"), _openblas_calls("get")
+    before = [fn() for fn in getters] if len(getters) == len(setters) else []
+    for fn in setters:
+        fn(1)
+    try:
+        yield
+    finally:
+        for fn, k in zip(setters, before):
+            fn(int(k))
 
 
 def _worker_init(parent_pid: int, counter=None) -> None:

@@ -41,6 +41,7 @@ import scipy.sparse
 from ..arm import fast_index
 from ..errors import ParameterError
 from ..estimation.ekf import BatchEKF
+from ..executors import one_blas_thread
 from ..estimation.process import ElasticInput, ElasticProcess
 from ..nominal import NominalBatch
 from .base import BatchController, Context, register, tunable
@@ -217,6 +218,13 @@ class Condenser:
     ``dU^T H dU + 2 dx_0^T L dU + const`` in the stacked moves ``dU = [du_0; ...; du_{N-1}]``.
     The weights are fixed at construction; :meth:`__call__` condenses a model.
 
+    The blocks come from the model's structure rather than from the stacked prediction matrix (whose
+    products are N times larger): with ``V_m = F^m G`` and the cost-to-go of a move made at step i,
+    ``Pi_i = sum_{k=i}^{N-1} (F^(k-i))^T W_k F^(k-i)`` (``W_k = Q``, ``W_{N-1} = P_N``),
+    ``Y_i = Pi_i G = sum_{m <= N-2-i} (F^m)^T Q V_m + (F^(N-1-i))^T P_N V_(N-1-i)`` (a suffix sum), and::
+
+        H_ij = Y_i^T V_(i-j) + delta_ij R  (i >= j),   H_ji = H_ij^T,   L_j = (F^(j+1))^T Y_j
+
     Parameters
     ----------
     N : int
@@ -227,19 +235,15 @@ class Condenser:
     """
 
     def __init__(self, N: int, Q: np.ndarray, R: np.ndarray, P_N: np.ndarray) -> None:
-        Bn, nu = R.shape[0], R.shape[1]
+        nu = R.shape[1]
         nx = Q.shape[0]
         self.N, self.nx, self.nu = N, nx, nu
-        W = np.empty((Bn, N, nx, nx))      # the weight of dx_1 .. dx_N
-        W[:] = Q
-        W[:, N - 1] = P_N
-        self._W = W
-        self._Rbar = np.zeros((Bn, N * nu, N * nu))
-        for k in range(N):
-            self._Rbar[:, k * nu:(k + 1) * nu, k * nu:(k + 1) * nu] = R
-        # S_u[k, j] = F^(k-j) G for j <= k (row k predicts dx_{k+1}); index N is a zero block.
-        k_idx, j_idx = np.indices((N, N))
-        self._S_index = np.where(j_idx <= k_idx, k_idx - j_idx, N)
+        self._Q, self._R, self._P_N = Q, R, P_N[:, None]
+        # Block (i, j) of H is block (max(i, j), |i - j|) of [Y_i^T V_m], transposed above the diagonal.
+        i, j = np.indices((N, N))
+        self._row, self._lag = np.maximum(i, j), np.abs(i - j)
+        self._upper = (j > i)[None, :, :, None, None]
+        self._diag = np.arange(N)
 
     def powers(self, F: np.ndarray) -> np.ndarray:
         """``F^0 .. F^N``, shape (B, N + 1, nx, nx), by doubling (2 log2 N products)."""
@@ -262,12 +266,21 @@ class Condenser:
         N, nx, nu = self.N, self.nx, self.nu
         Bn = F.shape[0]
         P = self.powers(F)
-        Z = np.zeros((Bn, N + 1, nx, nu))
-        np.matmul(P[:, :N], G[:, None], out=Z[:, :N])
-        S = Z[:, self._S_index].transpose(0, 1, 3, 2, 4).reshape(Bn, N, nx, N * nu)
-        WS = (self._W @ S).reshape(Bn, N * nx, N * nu)
-        H = S.reshape(Bn, N * nx, N * nu).transpose(0, 2, 1) @ WS + self._Rbar
-        L = P[:, 1:].reshape(Bn, N * nx, nx).transpose(0, 2, 1) @ WS
+        PT = P.transpose(0, 1, 3, 2)
+        V = P[:, :N] @ G[:, None]                                            # (B, N, nx, nu): F^m G
+        Y = PT[:, :N] @ (self._P_N @ V)                                      # (F^m)^T P_N V_m
+        if N > 1:
+            T = np.cumsum(PT[:, :N - 1] @ (self._Q @ V[:, :N - 1]), axis=1)  # sum_{m' <= m} (F^m')^T Q V_m'
+            Y[:, 1:] += T
+        Y = np.ascontiguousarray(Y[:, ::-1])      # Y_i = Pi_i G, i = 0..N-1 (BLAS needs positive strides)
+        # [Y_i^T V_m] for all i, m: (B, N, nu, N nu) -> blocks (B, N, N, nu, nu)
+        M = (Y.transpose(0, 1, 3, 2) @ V.transpose(0, 2, 1, 3).reshape(Bn, 1, nx, N * nu))
+        M = M.reshape(Bn, N, nu, N, nu).transpose(0, 1, 3, 2, 4)
+        blocks = M[:, self._row, self._lag]                                  # (B, N, N, nu, nu)
+        blocks = np.where(self._upper, blocks.transpose(0, 1, 2, 4, 3), blocks)
+        blocks[:, self._diag, self._diag] += self._R[:, None]
+        H = blocks.transpose(0, 1, 3, 2, 4).reshape(Bn, N * nu, N * nu)
+        L = (PT[:, 1:] @ Y).transpose(0, 2, 1, 3).reshape(Bn, nx, N * nu)
         return H, L
 
 
@@ -371,7 +384,10 @@ class MPCController(BatchController):
         rest[:, 0] = theta0
         x_rest, u_rest = self._desired(rest)
         F, G = zoh(self._linearize(x_rest, u_rest), self._Bc, h)
-        self.P_N = np.stack([scipy.linalg.solve_discrete_are(F[b], G[b], self.Q, self.R[b]) for b in range(B)])
+        # (on one BLAS thread: the pool's threads would spin on past the set-up, into the steps)
+        with one_blas_thread():
+            self.P_N = np.stack([scipy.linalg.solve_discrete_are(F[b], G[b], self.Q, self.R[b])
+                                 for b in range(B)])
         self.condenser = Condenser(N, self.Q, self.R, self.P_N)
         self._H, self._L = self.condenser(F, G)
         m = N * n
