@@ -238,12 +238,20 @@ class Condenser:
         nu = R.shape[1]
         nx = Q.shape[0]
         self.N, self.nx, self.nu = N, nx, nu
-        self._Q, self._R, self._P_N = Q, R, P_N[:, None]
-        # Block (i, j) of H is block (max(i, j), |i - j|) of [Y_i^T V_m], transposed above the diagonal.
-        i, j = np.indices((N, N))
-        self._row, self._lag = np.maximum(i, j), np.abs(i - j)
-        self._upper = (j > i)[None, :, :, None, None]
-        self._diag = np.arange(N)
+        Bn = R.shape[0]
+        # [Q; P_N] on the left of each V_m: both weights in one product
+        self._W = np.concatenate([np.broadcast_to(Q, P_N.shape), P_N], axis=1)[:, None]   # (B, 1, 2 nx, nx)
+        self._Rbar = np.zeros((Bn, N * nu, N * nu))
+        for k in range(N):
+            self._Rbar[:, k * nu:(k + 1) * nu, k * nu:(k + 1) * nu] = R
+        # H[r, c] (block i, j; entry a, b) as a flat index into [Y_i^T V_m] laid out (N, nu, N nu):
+        # block (max(i, j), |i - j|), transposed above the block diagonal.
+        i, a = np.divmod(np.arange(N * nu), nu)
+        I, A, J, Bc = i[:, None], a[:, None], i[None, :], a[None, :]
+        lower = I >= J
+        row = np.where(lower, I * nu + A, J * nu + Bc)
+        col = np.abs(I - J) * nu + np.where(lower, Bc, A)
+        self._H_index = row * (N * nu) + col                                 # (N nu, N nu)
 
     def powers(self, F: np.ndarray) -> np.ndarray:
         """``F^0 .. F^N``, shape (B, N + 1, nx, nx), by doubling (2 log2 N products)."""
@@ -268,18 +276,15 @@ class Condenser:
         P = self.powers(F)
         PT = P.transpose(0, 1, 3, 2)
         V = P[:, :N] @ G[:, None]                                            # (B, N, nx, nu): F^m G
-        Y = PT[:, :N] @ (self._P_N @ V)                                      # (F^m)^T P_N V_m
-        if N > 1:
-            T = np.cumsum(PT[:, :N - 1] @ (self._Q @ V[:, :N - 1]), axis=1)  # sum_{m' <= m} (F^m')^T Q V_m'
-            Y[:, 1:] += T
+        # (F^m)^T [Q V_m, P_N V_m], (B, N, nx, 2 nu)
+        WV = (self._W @ V).reshape(Bn, N, 2, nx, nu).transpose(0, 1, 3, 2, 4).reshape(Bn, N, nx, 2 * nu)
+        Z = PT[:, :N] @ WV
+        Y = Z[..., nu:].copy()                                               # (F^m)^T P_N V_m
+        Y[:, 1:] += np.cumsum(Z[:, :N - 1, :, :nu], axis=1)                  # + sum_{m' < m} (F^m')^T Q V_m'
         Y = np.ascontiguousarray(Y[:, ::-1])      # Y_i = Pi_i G, i = 0..N-1 (BLAS needs positive strides)
-        # [Y_i^T V_m] for all i, m: (B, N, nu, N nu) -> blocks (B, N, N, nu, nu)
-        M = (Y.transpose(0, 1, 3, 2) @ V.transpose(0, 2, 1, 3).reshape(Bn, 1, nx, N * nu))
-        M = M.reshape(Bn, N, nu, N, nu).transpose(0, 1, 3, 2, 4)
-        blocks = M[:, self._row, self._lag]                                  # (B, N, N, nu, nu)
-        blocks = np.where(self._upper, blocks.transpose(0, 1, 2, 4, 3), blocks)
-        blocks[:, self._diag, self._diag] += self._R[:, None]
-        H = blocks.transpose(0, 1, 3, 2, 4).reshape(Bn, N * nu, N * nu)
+        # [Y_i^T V_m] for all i, m, (B, N, nu, N nu), gathered into H
+        M = Y.transpose(0, 1, 3, 2) @ V.transpose(0, 2, 1, 3).reshape(Bn, 1, nx, N * nu)
+        H = M.reshape(Bn, -1)[:, self._H_index] + self._Rbar
         L = (PT[:, 1:] @ Y).transpose(0, 2, 1, 3).reshape(Bn, nx, N * nu)
         return H, L
 
