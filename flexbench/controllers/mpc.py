@@ -238,12 +238,13 @@ class Condenser:
         nu = R.shape[1]
         nx = Q.shape[0]
         self.N, self.nx, self.nu = N, nx, nu
-        Bn = R.shape[0]
         # [Q; P_N] on the left of each V_m: both weights in one product
         self._W = np.concatenate([np.broadcast_to(Q, P_N.shape), P_N], axis=1)[:, None]   # (B, 1, 2 nx, nx)
-        self._Rbar = np.zeros((Bn, N * nu, N * nu))
-        for k in range(N):
-            self._Rbar[:, k * nu:(k + 1) * nu, k * nu:(k + 1) * nu] = R
+        # R on the diagonal blocks: their flat indices in H and the values (added in place: a (B, N nu,
+        # N nu) temporary costs more than the product at B = 32)
+        k, a, b = np.indices((N, nu, nu)).reshape(3, -1)
+        self._R_index = (k * nu + a) * (N * nu) + k * nu + b
+        self._R_values = np.tile(R.reshape(R.shape[0], nu * nu), N)
         # H[r, c] (block i, j; entry a, b) as a flat index into [Y_i^T V_m] laid out (N, nu, N nu):
         # block (max(i, j), |i - j|), transposed above the block diagonal.
         i, a = np.divmod(np.arange(N * nu), nu)
@@ -284,7 +285,8 @@ class Condenser:
         Y = np.ascontiguousarray(Y[:, ::-1])      # Y_i = Pi_i G, i = 0..N-1 (BLAS needs positive strides)
         # [Y_i^T V_m] for all i, m, (B, N, nu, N nu), gathered into H
         M = Y.transpose(0, 1, 3, 2) @ V.transpose(0, 2, 1, 3).reshape(Bn, 1, nx, N * nu)
-        H = M.reshape(Bn, -1)[:, self._H_index] + self._Rbar
+        H = M.reshape(Bn, -1)[:, self._H_index]
+        H.reshape(Bn, -1)[:, self._R_index] += self._R_values
         L = (PT[:, 1:] @ Y).transpose(0, 2, 1, 3).reshape(Bn, nx, N * nu)
         return H, L
 
