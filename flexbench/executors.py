@@ -136,13 +136,19 @@ def limit_blas_threads(n: int = 1) -> int:
     return len(setters)
 
 
+def blas_threads() -> list[int]:
+    """The thread count of every OpenBLAS loaded in this process (empty off Linux)."""
+    return [int(fn()) for fn in _openblas_calls("get")]
+
+
 @contextmanager
 def one_blas_thread() -> Iterator[None]:
     """Every loaded OpenBLAS on one thread inside the block, its count restored after. For a
     controller's set-up LAPACK (a Riccati solve) in a process that has more: after a threaded call
     OpenBLAS's idle threads spin for ~0.1 s, taking a core from the control steps that follow."""
-    setters, getters = _openblas_calls("set"), _openblas_calls("get")
-    before = [fn() for fn in getters] if len(getters) == len(setters) else []
+    setters, before = _openblas_calls("set"), blas_threads()
+    if len(before) != len(setters):
+        before = []
     for fn in setters:
         fn(1)
     try:

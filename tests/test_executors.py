@@ -6,7 +6,8 @@ import csv
 
 import pytest
 
-from flexbench.executors import ProcessExecutor, SerialExecutor, WorkerCrash, make_executor
+from flexbench.executors import (ProcessExecutor, SerialExecutor, WorkerCrash, blas_threads, limit_blas_threads,
+                                 make_executor, one_blas_thread)
 from flexbench.errors import ScenarioError
 from flexbench.results import NONDETERMINISTIC_COLUMNS
 from flexbench.runner import run_suite
@@ -77,6 +78,22 @@ def test_a_crashing_worker_marks_only_its_task():
     assert sorted(results) == list(range(6))
     assert isinstance(results[3], WorkerCrash)
     assert all(results[i] == i for i in range(6) if i != 3)
+
+
+def test_one_blas_thread_holds_one_thread_inside_and_restores_the_count():
+    import scipy.linalg  # noqa: F401  (loads scipy's OpenBLAS beside numpy's)
+
+    start = blas_threads()
+    if not start:
+        pytest.skip("no OpenBLAS found in this process")
+    try:
+        limit_blas_threads(2)
+        with one_blas_thread():
+            assert blas_threads() == [1] * len(start)
+        assert blas_threads() == [2] * len(start)
+    finally:
+        for n in set(start):
+            limit_blas_threads(n)
 
 
 def test_unknown_executor_is_an_error():

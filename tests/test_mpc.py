@@ -115,15 +115,17 @@ def test_zoh_matches_scipy_on_the_single_link():
     assert np.abs(F[0] - F_ref).max() < 1e-13 and np.abs(G[0] - G_ref).max() < 1e-15
 
 
-def test_condensed_cost_equals_the_cost_along_the_prediction():
+@pytest.mark.parametrize("B,nx,nu,N", [(2, 5, 2, 7), (3, 6, 3, 1), (1, 14, 4, 20)])
+def test_condensed_cost_equals_the_cost_along_the_prediction(B, nx, nu, N):
     rng = np.random.default_rng(2)
-    B, nx, nu, N = 2, 5, 2, 7
     F = np.eye(nx) + 0.2 * rng.normal(size=(B, nx, nx))
     G = rng.normal(size=(B, nx, nu))
     Q = np.diag(rng.uniform(1, 3, nx))
     R = np.stack([np.diag(rng.uniform(0.1, 1, nu)) for _ in range(B)])
     P_N = np.stack([np.eye(nx) * 5.0 * (b + 1) for b in range(B)])
     H, L = Condenser(N, Q, R, P_N)(F, G)
+    # OSQP reads the upper triangle alone: it must be H's (the cost below sees only H + H^T)
+    assert np.abs(H - H.transpose(0, 2, 1)).max() <= 1e-13 * np.abs(H).max()
     for b in range(B):
         x0, U = rng.normal(size=nx), rng.normal(size=(N, nu))
 
