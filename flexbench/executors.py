@@ -145,7 +145,7 @@ def blas_threads() -> list[int]:
 def one_blas_thread() -> Iterator[None]:
     """Every loaded OpenBLAS on one thread inside the block, its count restored after. For a
     controller's set-up LAPACK (a Riccati solve) in a process that has more: after a threaded call
-    OpenBLAS's idle threads spin for ~0.1 s, taking a core from the control steps that follow."""
+    OpenBLAS's idle threads spin before they sleep, taking a core from the control steps that follow."""
     setters, before = _openblas_calls("set"), blas_threads()
     if len(before) != len(setters):
         before = []
