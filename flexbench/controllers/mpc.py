@@ -41,8 +41,8 @@ import scipy.sparse
 from ..arm import fast_index
 from ..errors import ParameterError
 from ..estimation.ekf import BatchEKF
-from ..executors import one_blas_thread
 from ..estimation.process import ElasticInput, ElasticProcess
+from ..executors import one_blas_thread
 from ..nominal import NominalBatch
 from .base import BatchController, Context, register, tunable
 from .slow import measurement_covariance
