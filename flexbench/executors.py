@@ -100,11 +100,19 @@ def _watch_parent(pid: int, period: float = 0.5) -> None:
     threading.Thread(target=watch, name="flexbench-parent-watchdog", daemon=True).start()
 
 
+#: The last scan of :func:`_openblas_calls` per kind, with ``len(sys.modules)`` at that time: a new
+#: library comes with an import, and the scan (the process's memory map) costs milliseconds.
+_OPENBLAS_CALLS: dict[str, tuple[int, list]] = {}
+
+
 def _openblas_calls(kind: str) -> list:
     """``openblas_<kind>_num_threads`` of every OpenBLAS loaded in this process (numpy's and scipy's
     each bring one), as ctypes functions; empty off Linux."""
     if not sys.platform.startswith("linux"):
         return []
+    cached = _OPENBLAS_CALLS.get(kind)
+    if cached is not None and cached[0] == len(sys.modules):
+        return cached[1]
     try:
         with open("/proc/self/maps") as f:
             paths = {line.split()[-1] for line in f if "openblas" in line.lower() and line.rstrip().endswith(".so")}
@@ -122,6 +130,7 @@ def _openblas_calls(kind: str) -> list:
             if fn is not None:
                 found.append(fn)
                 break
+    _OPENBLAS_CALLS[kind] = (len(sys.modules), found)
     return found
 
 
