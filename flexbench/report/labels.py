@@ -33,7 +33,7 @@ METRIC_NAMES = {
     "tip_max_error": r"peak tip error $\|p - p_d\|$",
     "tip_residual_vibration": "residual tip vibration",
     "peak_torque_cmd": r"peak commanded torque $|\tau_i|$",
-    "torque_cmd_ratio": r"peak commanded torque over its motor's limit $|\tau_i| / \tau_{\max,i}$",
+    "torque_cmd_ratio": "peak commanded torque over its motor's limit, the largest over the joints",
     "torque_excess": "torque beyond the need",
     "torque_rate": "torque rate beyond the need",
     "rms_torque_needed": r"RMS needed torque $\|\tau_{need}\|$",
