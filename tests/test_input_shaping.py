@@ -397,7 +397,8 @@ def test_metrics_are_against_the_unshaped_path(single_runs):
     assert np.abs(shaped - ep.theta_d).max() > 0.1          # the shaped path lags the scenario's
     needs = move_needs(rt.nominal, rt.times, rt.ref)
     m = episode_metrics(ep.t, ep.theta, rt.ref[:, 0], ep.tau, ep.phi - ep.theta, ep.compute_ns, ep.dt,
-                        SINGLE.reference.t_end, True, tau_cmd=ep.tau_cmd, tau_needed=needs.tau, omegas=needs.omegas)
+                        SINGLE.reference.t_end, True, tau_cmd=ep.tau_cmd, tau_needed=needs.tau, omegas=needs.omegas,
+                        torque_limit=rt.plant.arm.torque_limit)
     assert m == {k: v for k, v in ep.metrics.items() if k in m}      # (the tip metrics: flexbench.tip)
     # the inner loop's telemetry is the inner controller's own: phi_d of pd-gravity on the shaped path
     np.testing.assert_allclose(ep.telemetry["inner.phi_d"][:, 0],

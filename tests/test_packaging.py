@@ -38,7 +38,8 @@ def test_the_wheel_holds_flexbench_only():
 # Modules flexbench imports only behind a guard (optional extras: ray, gym, rl; pyarrow for parquet).
 _OPTIONAL = {"ray", "gymnasium", "pyarrow", "stable_baselines3"}
 _DIST = {"mujoco": "mujoco", "numpy": "numpy", "scipy": "scipy", "control": "control",
-         "rerun": "rerun-sdk", "matplotlib": "matplotlib", "osqp": "osqp", "optuna": "optuna", "filelock": "filelock"}
+         "rerun": "rerun-sdk", "matplotlib": "matplotlib", "osqp": "osqp", "optuna": "optuna", "filelock": "filelock",
+         "fontTools": "fonttools"}
 
 
 def test_every_third_party_import_is_a_dependency():
