@@ -292,10 +292,14 @@ class _Progress:
         self.t0 = time.monotonic()
         self.last = -1e9
         self.start: tuple[int, int] | None = None
+        self.unit = "episodes"
 
     def __call__(self, done: int, total: int, failures: int, running: tuple[int, float] = (0, 0.0),
-                 steps: tuple[int, int] | None = None) -> None:
+                 steps: tuple[int, int] | None = None, unit: str = "episodes") -> None:
         now = time.monotonic()
+        if unit != self.unit:          # a new stage (identification, then episodes): its own rate and ETA
+            self.t0, self.start, self.last = now, None, -1e9
+        self.unit = unit
         # progress by episode-steps when known (an episode's share of the work), else by episodes
         at, of = steps if steps is not None and steps[1] else (done, total)
         if self.start is None:
@@ -306,22 +310,24 @@ class _Progress:
         eta_s = f"{eta:,.0f} s" if eta == eta else "?"
         n_run, oldest = running
         flight = f", {n_run} running" + (f" (longest {oldest:,.0f} s)" if oldest >= 5 else "") if n_run else ""
-        work = f"{done}/{total} episodes"
+        work = f"{done}/{total} {unit}"
         if steps is not None and steps[1]:
             work += f", {at:,}/{of:,} episode-steps" + (f" ({_rate_text(rate)}/s)" if rate else "")
         elif rate:
             work += f" ({rate:.3g}/s)"
         finished = done == total
+        # a stage before the episodes stops at its first failure: no failures to count
+        status = f", {failures} failed{flight}" if unit == "episodes" else flight
         if self.tty:
             width = 30
             fill = int(width * at / max(of, 1))
-            self.stream.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {work}, {failures} failed{flight}, "
+            self.stream.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {work}{status}, "
                               f"ETA {eta_s}\033[K")
             if finished:
                 self.stream.write("\n")
             self.stream.flush()
         elif now - self.last >= min(self.every, max(1.0, 0.1 * (now - self.t0))) or finished:
-            self.stream.write(f"progress: {work}, {failures} failed{flight}, ETA {eta_s}\n")
+            self.stream.write(f"progress: {work}{status}, ETA {eta_s}\n")
             self.stream.flush()
             self.last = now
 

@@ -130,6 +130,20 @@ def _reporter(progress: Callable[..., None] | None, ex, steps: _Steps):
     return report
 
 
+def _stage_reporter(progress: Callable[..., None] | None, ex, unit: str):
+    """``report(done, total)`` of a stage before the episodes (the identification experiments): calls
+    ``progress(done, total, 0, running=..., unit=unit)`` when ``progress`` takes ``unit`` (or
+    ``**kwargs``), else nothing (a caller's callback that counts episodes only is not misled)."""
+    try:
+        params = inspect.signature(progress).parameters.values() if progress is not None else ()
+        takes = any(p.kind is p.VAR_KEYWORD or p.name == "unit" for p in params)
+    except (TypeError, ValueError):
+        takes = False
+    if not takes:
+        return lambda done, total: None
+    return lambda done, total: progress(done, total, 0, running=ex.running(), unit=unit)
+
+
 def check_output_dir(out: Path) -> Path:
     """Create ``out`` if needed and check that it can be written (raises OutputError)."""
     out = Path(out)
@@ -186,7 +200,9 @@ def run_suite(suite: Suite, out: Path, *, jobs: int = 1, executor: str = "proces
     progress : callable ``(done, total, failures, running=(n, oldest_s))``, optional
         Called as episodes finish and now and then while they run; a callable that takes a ``steps``
         argument (or ``**kwargs``) also gets ``steps=(done, total)``, the episode-steps done of the
-        run's episodes, which moves while a batch runs.
+        run's episodes, which moves while a batch runs; one that takes ``unit`` (or ``**kwargs``) is
+        also called during the identification stage, with ``unit="identifications"`` and ``done``,
+        ``total`` counting the scenarios' experiments (the episodes' calls have no ``unit``).
     decimate : int
         Keep every k-th sample of the time series in the Rerun recording (metrics use all samples).
     episode_timeout : float, optional
@@ -312,8 +328,11 @@ def identify_suite(suite: Suite, ex, progress=None, spectra: Collection[int] = (
         return {}
     jobs = [IdentifyTask(suite, i, i in spectra) for i in range(len(suite.scenarios))]
     identified: dict[int, IdentificationResult] = {}
+    report = _stage_reporter(progress, ex, "identifications")
+    report(0, len(jobs))
     for job, res in ex.run(work, jobs):
-        if job is None:
+        if job is None:                                   # a heartbeat
+            report(len(identified), len(jobs))
             continue
         if isinstance(res, WorkerCrash):
             raise IdentificationError(f"scenario {suite.scenarios[job.scenario_index].name!r}: the identification "
@@ -323,6 +342,7 @@ def identify_suite(suite: Suite, ex, progress=None, spectra: Collection[int] = (
             raise IdentificationError(f"scenario {suite.scenarios[i].name!r}: the identification experiment "
                                       f"cannot succeed: {message}")
         identified[i] = result
+        report(len(identified), len(jobs))
     return dict(sorted(identified.items()))
 
 

@@ -151,3 +151,26 @@ def test_the_tune_line_shows_the_batch_episode_steps_and_its_eta():
     assert first == "tune: pd-gravity 0/10; batch 1/2: 0/8 episodes, 0/40,000 episode-steps"
     assert second.startswith("tune: pd-gravity 0/10; batch 1/2: 3/8 episodes, 20,000/40,000 episode-steps (5")
     assert second.endswith("/s, batch ETA 4 s)")
+
+
+def test_the_identification_stage_reports_its_progress(tmp_path):
+    """A suite whose controller identifies: the progress callable that takes ``unit`` hears the
+    identification experiments counted before the episodes; one without ``unit`` hears episodes only."""
+    p = tmp_path / "ident.toml"
+    p.write_text(SUITE.replace('controllers = ["pd-gravity"]', 'controllers = ["stochastic"]').replace("seeds = 3", "seeds = 1")
+                 .replace("duration = 4.0", "duration = 0.5").replace("t_m = 2.0", "t_m = 0.3"))
+    suite = load_suite(str(p))
+    calls, old = [], []
+    evaluate_suite(suite, executor="serial", progress=lambda done, total, failures, **k: calls.append((k.get("unit"), done, total)))
+    evaluate_suite(suite, executor="serial", progress=lambda done, total, failures, running=(0, 0.0): old.append(total))
+    ident = [c for c in calls if c[0] == "identifications"]
+    assert ident[0] == ("identifications", 0, 2) and ident[-1] == ("identifications", 2, 2)
+    assert calls.index(ident[-1]) < next(i for i, c in enumerate(calls) if c[0] is None)   # before the episodes
+    assert set(old) == {2}                                                                  # 2 episodes, never 2 experiments
+    buf = io.StringIO()
+    bar = _Progress(stream=buf, every=0.0)
+    bar(1, 2, 0, running=(1, 0.0), unit="identifications")
+    bar(0, 2, 0, running=(0, 0.0), steps=(0, 1000))
+    lines = buf.getvalue().splitlines()
+    assert lines[0] == "progress: 1/2 identifications, 1 running, ETA ?"
+    assert lines[1] == "progress: 0/2 episodes, 0/1,000 episode-steps, 0 failed, ETA ?"
