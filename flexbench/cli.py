@@ -279,6 +279,10 @@ def _rate_text(rate: float) -> str:
     return f"{rate / 1e6:.2g}M" if rate >= 1e6 else f"{rate / 1e3:.3g}k" if rate >= 1e3 else f"{rate:.3g}"
 
 
+#: Seconds of the identification stage before ``run`` shows its progress.
+IDENTIFY_QUIET = 5.0
+
+
 class _Progress:
     """A progress bar on a terminal, plain periodic lines otherwise (CI logs): episodes finished and,
     when the runner gives them, episode-steps done (they move while a batch runs), the rate and the ETA.
@@ -399,6 +403,10 @@ def _cmd_run(args) -> int:
     printed = []
 
     def progress(*a, **k) -> None:
+        # The identification stage is shown once it has run IDENTIFY_QUIET s: an experiment that cannot
+        # succeed (bad input) fails before that with its one line, a long stage still shows it moves.
+        if k.get("unit") and time.perf_counter() - t0 < IDENTIFY_QUIET:
+            return
         if not printed:          # the banner once everything is validated and the first episode starts
             print(banner, flush=True)
             printed.append(True)
