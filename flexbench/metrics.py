@@ -276,7 +276,7 @@ def episode_metrics(t: np.ndarray, theta: np.ndarray, theta_d: np.ndarray, tau: 
         if torque_limit is not None:
             lim = np.broadcast_to(np.asarray(torque_limit, dtype=float), cmd.shape[1:])
             # each joint against its own motor: a wrist's 12 N m is not judged by a shoulder's 87
-            out["torque_cmd_ratio"] = float(np.max(np.abs(cmd).max(axis=0) / lim)) if len(cmd) else float("nan")
+            out["torque_cmd_ratio"] = float(np.max(np.abs(cmd).max(axis=0) / lim))
             cmd = np.clip(cmd, -lim, lim)
         w_max = max(omegas) if len(omegas) else float("nan")
         if tau_needed is not None:

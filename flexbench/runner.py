@@ -112,16 +112,21 @@ class _Steps:
         return min(max(live, self.finished), self.total), self.total
 
 
+def _takes(progress: Callable[..., None], name: str) -> bool:
+    """Whether ``progress`` takes the keyword ``name`` (by that name or through ``**kwargs``)."""
+    try:
+        params = inspect.signature(progress).parameters.values()
+    except (TypeError, ValueError):     # a callable without a signature
+        return False
+    return any(p.kind is p.VAR_KEYWORD or p.name == name for p in params)
+
+
 def _reporter(progress: Callable[..., None] | None, ex, steps: _Steps):
     """``report(done, total, failures)`` calling ``progress`` with the executor's running tasks and,
     when it takes them (a ``steps`` argument or ``**kwargs``), the episode-steps ``steps=(done, total)``."""
     if progress is None:
         return lambda done, total, failures: None
-    try:
-        params = inspect.signature(progress).parameters.values()
-        takes = any(p.kind is p.VAR_KEYWORD or p.name == "steps" for p in params)
-    except (TypeError, ValueError):     # a callable without a signature
-        takes = False
+    takes = _takes(progress, "steps")
 
     def report(done: int, total: int, failures: int) -> None:
         extra = {"steps": steps.value()} if takes else {}
@@ -134,12 +139,7 @@ def _stage_reporter(progress: Callable[..., None] | None, ex, unit: str):
     """``report(done, total)`` of a stage before the episodes (the identification experiments): calls
     ``progress(done, total, 0, running=..., unit=unit)`` when ``progress`` takes ``unit`` (or
     ``**kwargs``), else nothing (a caller's callback that counts episodes only is not misled)."""
-    try:
-        params = inspect.signature(progress).parameters.values() if progress is not None else ()
-        takes = any(p.kind is p.VAR_KEYWORD or p.name == "unit" for p in params)
-    except (TypeError, ValueError):
-        takes = False
-    if not takes:
+    if progress is None or not _takes(progress, "unit"):
         return lambda done, total: None
     return lambda done, total: progress(done, total, 0, running=ex.running(), unit=unit)
 

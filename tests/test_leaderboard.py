@@ -83,7 +83,8 @@ def test_success_edge_at_each_threshold(column, at):
     assert not success(row(**{column: float("nan")}), SCALE)          # cannot be verified: fails
     r = row()
     del r[column]
-    r.pop("peak_torque_cmd") if column == "torque_cmd_ratio" else None     # nor the older column it falls back on
+    if column == "torque_cmd_ratio":
+        del r["peak_torque_cmd"]                   # nor the older column it falls back on
     assert not success(r, SCALE)
 
 

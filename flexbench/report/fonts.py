@@ -38,7 +38,7 @@ CHARACTERS = ((0x20, 0x7E), (0xA0, 0x24F), (0x370, 0x3FF), (0x2000, 0x206F), (0x
 _FACES = {"DejaVuSans": "FlexbenchSans", "DejaVuSans-Oblique": "FlexbenchSans-Oblique",
           "DejaVuSans-Bold": "FlexbenchSans-Bold", "DejaVuSans-BoldOblique": "FlexbenchSans-BoldOblique"}
 _DROPPED = ["GSUB", "GPOS", "GDEF", "MATH", "FFTM"]
-_registered: dict[str, str] | None = None
+_registered: dict[str, object] | None = None
 
 
 def rc() -> dict[str, object]:
