@@ -91,9 +91,19 @@ def _positive_float(text: str) -> float:
     return v
 
 
+class _DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Appends an option's default unless its help states it already, or it has none (``None``)."""
+
+    def _get_help_string(self, action) -> str:
+        text = action.help or ""
+        if "default" in text or action.default is None or action.default is argparse.SUPPRESS:
+            return text
+        return super()._get_help_string(action)
+
+
 class _Parser(argparse.ArgumentParser):
     def __init__(self, *args, **kwargs) -> None:   # --help shows every option's default
-        kwargs.setdefault("formatter_class", argparse.ArgumentDefaultsHelpFormatter)
+        kwargs.setdefault("formatter_class", _DefaultsFormatter)
         super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage by default)
@@ -113,14 +123,14 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("suite", help="built-in suite name (see `flexbench list`) or path to a suite .toml")
     r.add_argument("--out", type=_directory, help="output directory (default: results/<suite>)")
     r.add_argument("--controllers", help="comma-separated controllers to run instead of the suite's")
-    r.add_argument("--seed", type=_nonnegative_int, help="suite seed, an integer >= 0 (episode seeds derive from it)")
+    r.add_argument("--seed", type=_nonnegative_int, help="suite seed, an integer >= 0 (episode seeds derive from it; default: the suite's seed)")
     r.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1,
                    help="worker processes (default: all cores)")
     r.add_argument("--batch", type=_positive_int, default=DEFAULT_BATCH, metavar="N",
                    help=f"episodes of one controller and model structure stepped together (default {DEFAULT_BATCH}; "
                         "1: one episode at a time); the results do not depend on it")
     r.add_argument("--executor", default="process", help="process (default), serial or ray")
-    r.add_argument("--address", help="address of an existing Ray cluster (with --executor ray)")
+    r.add_argument("--address", help="address of an existing Ray cluster (with --executor ray; default: start a local one)")
     r.add_argument("--resume", metavar="DIR", type=_directory, help="complete the run in DIR: only the missing episodes run")
     r.add_argument("--max-episodes", type=_positive_int, default=5000, help="refuse larger suites without --yes")
     r.add_argument("--episode-timeout", type=_timeout, metavar="SECONDS",
@@ -139,11 +149,11 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--out", type=_directory, help="tune directory (default: results/<suite>-tune)")
     t.add_argument("--controllers", help="comma-separated controllers to tune (default: the suite's)")
     t.add_argument("--seed", type=_nonnegative_int,
-                   help="suite seed (the sampler's seed and the training seeds derive from it)")
+                   help="suite seed (the sampler's seed and the training seeds derive from it; default: the suite's seed)")
     t.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1,
                    help="worker processes (default: all cores); the result does not depend on it")
     t.add_argument("--executor", default="process", help="process (default), serial or ray")
-    t.add_argument("--address", help="address of an existing Ray cluster (with --executor ray)")
+    t.add_argument("--address", help="address of an existing Ray cluster (with --executor ray; default: start a local one)")
     t.add_argument("--episode-timeout", type=_timeout, metavar="SECONDS",
                    help="wall-clock limit of one episode (default: the suite's episode_timeout, else 600 s)")
     t.add_argument("--max-episodes", type=_positive_int, default=200_000,
@@ -158,7 +168,7 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--scenario", help="only this scenario (writes DIR/<suite>.<scenario>.rrd and opens it)")
     i = sub.add_parser("identify", help="hammer-test identification of the shaping filter on a model")
     i.add_argument("model", help="model name (see `flexbench list`), chain:N, or MJCF path")
-    i.add_argument("--eps", type=float, help="joint compliance eps = 1/k of the plant (rad/(N m))")
+    i.add_argument("--eps", type=float, help="joint compliance eps = 1/k of the plant (rad/(N m); default: the model file's)")
     i.add_argument("--noise", type=float, default=1e-4, help="std of the theta measurement noise (rad)")
     i.add_argument("--seed", type=_nonnegative_int, default=0, help="seed of the measurement noise")
     i.add_argument("--out", type=_directory, default="results/identify", help="output directory (default: results/identify)")

@@ -43,6 +43,16 @@ def test_help_shows_the_defaults(capsys):
     assert "(default: 5000)" in out          # --max-episodes
 
 
+@pytest.mark.parametrize("command", ["run", "tune", "leaderboard", "datasheet", "site", "identify", "view"])
+def test_help_states_each_default_once(capsys, command):
+    # an option whose help names its default is not given a second "(default: ...)", nor "(default: None)"
+    assert main([command, "--help"]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert "(default: None)" not in out
+    for option in out.split(" --")[1:]:
+        assert option.count("default") <= 1, option
+
+
 def test_a_controller_is_made_with_keyword_arguments():
     cls = registry()["pd-gravity"]
     c = cls(kp=200.0, kd=[1.0, 2.0])
