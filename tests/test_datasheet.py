@@ -20,15 +20,18 @@ import pytest
 from scipy.signal import cont2discrete
 
 from flexbench.cli import main
+from flexbench.datasheet import sheet as sheet_module
+from flexbench.datasheet.amplitude import HALVING, ModelCheck
 from flexbench.datasheet.excitation import design_multisine
 from flexbench.datasheet.experiment import Pose, Protocol, measure
-from flexbench.datasheet.frf import estimate
+from flexbench.datasheet.frf import LINEAR_DISTORTION, estimate
 from flexbench.datasheet.linear import TOLERANCE, model_error, plant_state_space
 from flexbench.datasheet.margins import margins
-from flexbench.datasheet.sheet import _analyse
+from flexbench.datasheet.sheet import CSV_COLUMNS, _analyse, csv_row
 from flexbench.measurement import MeasurementSpec
 from flexbench.arm import ArmOverrides, load_arm
 from flexbench.nominal import NominalModel
+from flexbench.reference import ReferenceSpec
 from flexbench.scenario import ControllerSpec, Scenario
 
 from single_link_params import B_L, B_M, C_G, J_L, J_M
@@ -195,6 +198,91 @@ def test_two_link_pd_gravity_model_based_loop_agrees_with_the_measured():
         errors.append(sheet.model_error)
     assert errors[1] < TOLERANCE
     assert errors[1] < 0.65 * errors[0]
+
+
+def _counted(monkeypatch) -> list:
+    """Count the datasheet's measurements (each an excited episode)."""
+    calls = []
+
+    def measure_counted(*args):
+        calls.append(args[-1])
+        return measure(*args)
+
+    monkeypatch.setattr(sheet_module, "measure", measure_counted)
+    return calls
+
+
+def _two_link_at_end(nominal: ArmOverrides = ArmOverrides()) -> tuple[Scenario, Pose, Protocol]:
+    # the two-link suite's move, held at its end (1, 0.5) rad; at 0.2 N m on FAST's lines the arm's
+    # nonlinearity puts the measured loop 2.1e-3 from the model's (9.0e-3 on the default's 0.05 Hz grid at 0.1 N m)
+    sc = Scenario("hold", model="two_link", plant=ArmOverrides(eps=EPS), nominal=nominal,
+                  measurement=MeasurementSpec(("theta", "phi"), 1e-4),
+                  reference=ReferenceSpec(kind="quintic", theta0=(0.0, 0.0), d=(1.0, 0.5), t_m=2.0))
+    return sc, Pose("end", 1.0), dataclasses.replace(FAST, torque_rms=0.2)
+
+
+def _row(sheet) -> dict:
+    return dict(zip(CSV_COLUMNS, csv_row(sheet)))
+
+
+def test_two_link_end_agrees_in_the_small_signal_limit_and_is_not_linear_at_the_excitation(monkeypatch):
+    calls = _counted(monkeypatch)
+    sc, pose, protocol = _two_link_at_end()
+    sheet = _analyse(sc, ControllerSpec("pd-gravity"), pose, protocol)
+    assert sheet.status == "ok" and sheet.theta == [1.0, 0.5]
+    assert [p.torque_rms for p in calls] == [0.2, 0.1]          # measured again at half the amplitude
+    e, e_half, e_zero = sheet.model_error, sheet.model_error_half, sheet.model_error_zero
+    assert e > TOLERANCE                                          # differs at the excitation...
+    assert e_half / e == pytest.approx(0.5, abs=0.02)            # ...by an error proportional to the amplitude
+    assert sheet.distortion_half / sheet.distortion == pytest.approx(0.5, abs=0.02)
+    assert e_zero < 0.05 * TOLERANCE                              # ...which the extrapolation removes
+    # the distortion alone calls the loop linear; its departure from the small-signal limit does not
+    assert sheet.distortion < LINEAR_DISTORTION
+    assert sheet.nonlinearity == pytest.approx(e, rel=0.05) and not sheet.linear
+    row = _row(sheet)
+    assert row["model_agrees"] == "true" and row["linear"] == "false"
+    assert float(row["model_error"]) == e and float(row["model_error_zero"]) == e_zero
+    words = sheet.check.words(sheet.linear)
+    assert words.startswith("agrees in the small-signal limit") and "not linear at this amplitude" in words
+
+
+def test_a_wrong_stiffness_still_differs_after_the_extrapolation(monkeypatch):
+    # the nominal spring 0.01 % softer than the real one: a model error (2.7e-3) the size of the nonlinearity
+    # (2.1e-3 at this pose and amplitude); it does not halve with the amplitude and survives the extrapolation
+    calls = _counted(monkeypatch)
+    sc, pose, protocol = _two_link_at_end(ArmOverrides(eps=EPS * (1 + 1e-4)))
+    sheet = _analyse(sc, ControllerSpec("pd-gravity"), pose, protocol)
+    assert sheet.status == "ok" and len(calls) == 2
+    assert sheet.model_error > 2 * TOLERANCE
+    assert sheet.model_error_half / sheet.model_error > HALVING[1]
+    assert sheet.model_error_zero > 2 * TOLERANCE
+    assert sheet.check.agrees is False and _row(sheet)["model_agrees"] == "false"
+    assert sheet.check.words(sheet.linear).startswith("differs: the error does not halve")
+
+
+def test_a_pose_that_agrees_is_measured_once(monkeypatch):
+    calls = _counted(monkeypatch)
+    sheet = _analyse(_scenario(), ControllerSpec("pd-gravity"), Pose("mid", 0.5), FAST)
+    assert len(calls) == 1
+    assert sheet.model_error < TOLERANCE and sheet.check.agrees and sheet.linear
+    assert math.isnan(sheet.model_error_half) and sheet.joints[0].L_half is None
+    row = _row(sheet)
+    assert row["model_agrees"] == "true" and row["model_error_half"] == row["model_error_zero"] == "nan"
+
+
+@pytest.mark.parametrize("check, agrees, start", [
+    (ModelCheck(5e-4), True, "5.0e-04 (agrees)"),
+    (ModelCheck(4e-3, 2e-3, 1e-5, 1e-4, 5e-5), True, "agrees in the small-signal limit"),
+    (ModelCheck(4e-3, 3.9e-3, 3.8e-3, 1e-4, 5e-5), False, "differs: the error does not halve"),
+    # halves, but the distortion falls as the amplitude squared: a second-order error the extrapolation leaves
+    (ModelCheck(4e-3, 2e-3, 1e-5, 1e-4, 2.5e-5), False, "differs: the distortion does not halve"),
+    (ModelCheck(4e-3, 2.2e-3, 4e-4 + TOLERANCE, 1e-4, 5e-5), False, "differs: in the small-signal limit too"),
+    (ModelCheck(4e-3), False, "4.0e-03 (differs; no half-amplitude measurement)"),
+    (ModelCheck(math.nan), None, "—"),
+])
+def test_model_check_verdicts(check, agrees, start):
+    assert check.agrees is agrees
+    assert check.words(True).startswith(start)
 
 
 def test_an_unstable_loop_is_reported_growing_not_measured():

@@ -5,7 +5,9 @@ For each controller of the suite (or run) and each model of its scenarios (the s
 the loop measured (:mod:`~flexbench.datasheet.experiment`), its frequency responses
 (:mod:`~flexbench.datasheet.frf`), margins (:mod:`~flexbench.datasheet.margins`) and elastic modes
 (:mod:`~flexbench.datasheet.modes`), and — when the controller declares ``linear_form()`` — the
-model-based loop (:mod:`~flexbench.datasheet.linear`) and their difference. Written:
+model-based loop (:mod:`~flexbench.datasheet.linear`) and their difference; where that exceeds the
+tolerance, the loop measured again at half the excitation's amplitude and the model judged in the
+small-signal limit (:mod:`~flexbench.datasheet.amplitude`). Written:
 ``datasheet.md``, ``datasheet.csv`` (one row per controller x scenario x pose; for an arm of several
 joints the worst joint's margins), ``datasheet.json`` (every joint, every line) and a Bode figure per
 controller and scenario (``figures/bode_<controller>_<scenario>.png|svg|pdf``).
@@ -28,8 +30,9 @@ from ..harness import runtime_for
 from ..results import atomic_write_text, read_rows
 from ..scenario import ControllerSpec, Scenario, scenario_from_dict
 from ..loading import load_suite
-from .experiment import Pose, Protocol, measure
-from .frf import LINEAR_DISTORTION, estimate
+from .amplitude import ModelCheck, halved, small_signal
+from .experiment import Measured, Pose, Protocol, measure
+from .frf import LINEAR_DISTORTION, LoopResponse, estimate
 from .linear import TOLERANCE, model_error, model_loops, plant_state_space
 from .margins import Margins, margins
 from .modes import Mode, fit_mode
@@ -42,7 +45,8 @@ PERIODIC_SPREAD = 0.01
 
 CSV_COLUMNS = ("controller", "scenario", "model", "pose", "theta_pose", "status", "gain_margin_db",
                "gain_margin_lower_db", "phase_margin_deg", "delay_margin_s", "crossover_hz", "peak_sensitivity",
-               "bandwidth_hz", "worst_joint", "distortion", "linear", "model_error", "model_agrees", "modes")
+               "bandwidth_hz", "worst_joint", "distortion", "linear", "model_error", "model_agrees", "modes",
+               "model_error_half", "model_error_zero", "nonlinearity", "distortion_half")
 
 
 @dataclass(frozen=True)
@@ -101,6 +105,20 @@ class JointSheet:
     L_model: list[complex] | None = None
     S_model: list[complex] | None = None
     model_error: float = math.nan
+    #: the small-signal test (only where model_error exceeds the tolerance): L at half the amplitude,
+    #: the model error there and extrapolated to zero, and max |L - L_0| / (1 + |L_0|)
+    L_half: list[complex] | None = None
+    model_error_half: float = math.nan
+    model_error_zero: float = math.nan
+    nonlinearity: float = math.nan
+
+
+def _worst_joint(key: str) -> property:
+    """The largest finite value of a joint's ``key`` over the joints (nan: none)."""
+    def worst(self) -> float:
+        vals = [getattr(j, key) for j in self.joints if math.isfinite(getattr(j, key))]
+        return max(vals) if vals else math.nan
+    return property(worst, doc=f"The largest {key} over the joints (nan: none).")
 
 
 @dataclass
@@ -117,31 +135,40 @@ class PoseSheet:
     joints: list[JointSheet] = field(default_factory=list)
     modes: list[Mode] = field(default_factory=list)
     distortion: float = math.nan
+    distortion_half: float = math.nan
 
     @property
     def linear(self) -> bool:
-        return bool(self.distortion < LINEAR_DISTORTION)
+        """Linear at the excitation: the distortion is small and, where measured, the loop departs from
+        its small-signal limit by no more than the model check's tolerance."""
+        return bool(self.distortion < LINEAR_DISTORTION and not self.nonlinearity > TOLERANCE)
 
     @property
     def worst(self) -> int:
         """The joint with the smallest delay margin (0-based)."""
         return int(np.argmin([j.margins.delay_margin_s for j in self.joints])) if self.joints else 0
 
+    model_error = _worst_joint("model_error")
+    model_error_half = _worst_joint("model_error_half")
+    model_error_zero = _worst_joint("model_error_zero")
+    nonlinearity = _worst_joint("nonlinearity")
+
     @property
-    def model_error(self) -> float:
-        errs = [j.model_error for j in self.joints if math.isfinite(j.model_error)]
-        return max(errs) if errs else math.nan
+    def check(self) -> ModelCheck:
+        """The verdict on the model (at the excitation or in the small-signal limit)."""
+        return ModelCheck(self.model_error, self.model_error_half, self.model_error_zero, self.distortion,
+                          self.distortion_half)
 
 
-def _analyse(scenario: Scenario, spec: ControllerSpec, pose: Pose, protocol: Protocol) -> PoseSheet:
+def _loop(scenario: Scenario, spec: ControllerSpec, pose: Pose, protocol: Protocol
+          ) -> tuple[Measured, LoopResponse | None, str, str]:
+    """The excited episode and its responses: ``(measured, responses, status, message)``; the responses
+    are None when the episode failed, and give no margins unless the status is ``ok`` (periodic)."""
     m = measure(scenario, spec, pose, protocol)
     ep = m.episode
-    sheet = PoseSheet(spec.name, scenario.name, scenario.model, pose.label, [float(x) for x in m.theta],
-                      ep.status, ep.message)
     if ep.status != "ok":
-        return sheet
+        return m, None, ep.status, ep.message
     r = estimate(m.sine, protocol.periods, ep.tau_cmd, ep.telemetry["u_c"], ep.theta, ep.phi, m.theta_channels)
-    sheet.distortion = r.distortion
     spread = max(j.spread for j in r.joints)
     if not spread < PERIODIC_SPREAD:
         N = m.sine.period
@@ -149,11 +176,21 @@ def _analyse(scenario: Scenario, spec: ControllerSpec, pose: Pose, protocol: Pro
         k = scenario.delay
         applied, commanded = ep.tau[k:], ep.tau_cmd[:len(ep.tau_cmd) - k]
         saturated = bool(np.abs(applied - commanded).max() > 1e-9 * max(1.0, np.abs(commanded).max()))
-        sheet.status = "growing" if grow > 1.2 else "saturated" if saturated else "not-periodic"
+        status = "growing" if grow > 1.2 else "saturated" if saturated else "not-periodic"
         why = ("the motor saturates (the loop grew until the torque limit held it: unstable at this pose)"
                if saturated else "the loop is unstable or still settling")
-        sheet.message = (f"the response is not periodic (spread {spread:.2g} between periods, torque rms x{grow:.3g} "
-                         f"in the last period): {why}; no margins")
+        return m, r, status, (f"the response is not periodic (spread {spread:.2g} between periods, torque rms "
+                              f"x{grow:.3g} in the last period): {why}; no margins")
+    return m, r, "ok", ep.message
+
+
+def _analyse(scenario: Scenario, spec: ControllerSpec, pose: Pose, protocol: Protocol) -> PoseSheet:
+    m, r, status, message = _loop(scenario, spec, pose, protocol)
+    sheet = PoseSheet(spec.name, scenario.name, scenario.model, pose.label, [float(x) for x in m.theta],
+                      status, message)
+    if r is not None:
+        sheet.distortion = r.distortion
+    if status != "ok":
         return sheet
     rt = runtime_for(m.scenario)
     form = getattr(m.controller, "linear_form", None)
@@ -168,12 +205,30 @@ def _analyse(scenario: Scenario, spec: ControllerSpec, pose: Pose, protocol: Pro
             Lm, Sm = model_loops(plant, form, scenario.delay + scenario.measurement_delay, rt.plant.dt, jr.f, j)
             js.L_model, js.S_model, js.model_error = Lm.tolist(), Sm.tolist(), model_error(jr.L, Lm)
         sheet.joints.append(js)
+    if sheet.model_error > TOLERANCE:
+        _small_signal(sheet, scenario, spec, pose, protocol)
     # the n fastest oscillatory modes are the elastic ones (the slower ones: the links swinging on gravity)
     for f_open, _zeta, defl, _shape in rt.nominal.elastic_modes(m.theta)[:rt.plant_arm.n][::-1]:
         j = int(np.argmax(defl))
         jr = r.joints[j]
         sheet.modes.append(fit_mode(jr.f, jr.deflection, f_open / (2 * math.pi)))
     return sheet
+
+
+def _small_signal(sheet: PoseSheet, scenario: Scenario, spec: ControllerSpec, pose: Pose, protocol: Protocol
+                  ) -> None:
+    """The loop measured again at half the amplitude and extrapolated to zero (recorded on ``sheet``'s
+    joints; nothing when that measurement is not periodic: the model is then judged at the excitation)."""
+    _, r, status, _ = _loop(scenario, spec, pose, halved(protocol))
+    if status != "ok":
+        return
+    sheet.distortion_half = r.distortion
+    for js, jr in zip(sheet.joints, r.joints):
+        L0 = small_signal(js.L, jr.L)
+        js.L_half = jr.L.tolist()
+        js.model_error_half = model_error(jr.L, js.L_model)
+        js.model_error_zero = model_error(L0, js.L_model)
+        js.nonlinearity = model_error(js.L, L0)
 
 
 def datasheet(source: Source, poses: Sequence[Pose], protocol: Protocol = Protocol(),
@@ -199,13 +254,14 @@ def csv_row(s: PoseSheet) -> list[str]:
     modes = ";".join(f"{m.frequency_hz:.6g}Hz/{m.damping:.6g}" for m in s.modes)
     head = [s.controller, s.scenario, s.model, s.pose, ";".join(f"{x:.6g}" for x in s.theta), s.status]
     if not s.joints:
-        return head + ["nan"] * 7 + ["", _num(s.distortion), "", "nan", "", modes]
+        return head + ["nan"] * 7 + ["", _num(s.distortion), "", "nan", "", modes] + ["nan"] * 4
     m = s.joints[s.worst].margins
-    err = s.model_error
-    agrees = "" if math.isnan(err) else str(err <= TOLERANCE).lower()
+    agrees = s.check.agrees
     return head + [_num(m.gain_margin_db), _num(m.gain_margin_lower_db), _num(m.phase_margin_deg),
                    _num(m.delay_margin_s), _num(m.crossover_hz), _num(m.peak_sensitivity), _num(m.bandwidth_hz),
-                   str(s.worst + 1), _num(s.distortion), str(s.linear).lower(), _num(err), agrees, modes]
+                   str(s.worst + 1), _num(s.distortion), str(s.linear).lower(), _num(s.model_error),
+                   "" if agrees is None else str(agrees).lower(), modes, _num(s.model_error_half),
+                   _num(s.model_error_zero), _num(s.nonlinearity), _num(s.distortion_half)]
 
 
 def csv_text(sheets: Sequence[PoseSheet]) -> str:
@@ -241,7 +297,10 @@ def markdown_text(source: Source, sheets: Sequence[PoseSheet], protocol: Protoco
              "motor torque input (of the worst joint, by DM). Modes: the closed-loop frequency and damping ratio of "
              "each elastic mode (the nominal model's open-loop frequency in brackets). Model: max |L − L_model| / "
              f"(1 + |L_model|) against the controller's declared linear form on the nominal model (agrees: ≤ "
-             f"{TOLERANCE:g}); distortion: unexcited over excited lines (linear below {LINEAR_DISTORTION:g}).", "",
+             f"{TOLERANCE:g}; above it the loop is measured again at half the amplitude and the model judged on the "
+             "two extrapolated to zero amplitude, where the error halves with the amplitude: the small-signal limit, "
+             "where the linearisation is defined); distortion: unexcited over excited lines (linear below "
+             f"{LINEAR_DISTORTION:g}, and within {TOLERANCE:g} of the small-signal limit where that was measured).", "",
              "| controller | scenario | pose | θ (rad) | status | GM (dB) | GM− (dB) | PM (deg) | DM (ms) | Ms | "
              "bandwidth (Hz) | modes: f (Hz), ζ | distortion | model |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -251,8 +310,7 @@ def markdown_text(source: Source, sheets: Sequence[PoseSheet], protocol: Protoco
         theta = ", ".join(f"{x:.3g}" for x in s.theta)
         if s.joints:
             m = s.joints[s.worst].margins
-            err = s.model_error
-            model = "—" if math.isnan(err) else f"{err:.1e} ({'agrees' if err <= TOLERANCE else 'differs'})"
+            model = s.check.words(s.linear)
             cells = [_fmt(m.gain_margin_db, ".2f"), _fmt(m.gain_margin_lower_db, ".2f"),
                      _fmt(m.phase_margin_deg, ".1f"), _fmt(1e3 * m.delay_margin_s, ".1f"),
                      _fmt(m.peak_sensitivity, ".2f"), _fmt(m.bandwidth_hz, ".3g"), modes, f"{s.distortion:.1e}", model]
