@@ -297,9 +297,9 @@ def markdown_text(source: Source, sheets: Sequence[PoseSheet], protocol: Protoco
              "motor torque input (of the worst joint, by DM). Modes: the closed-loop frequency and damping ratio of "
              "each elastic mode (the nominal model's open-loop frequency in brackets). Model: max |L − L_model| / "
              f"(1 + |L_model|) against the controller's declared linear form on the nominal model (agrees: ≤ "
-             f"{TOLERANCE:g}; above it the loop is measured again at half the amplitude and the model judged on the "
-             "two extrapolated to zero amplitude, where the error halves with the amplitude: the small-signal limit, "
-             "where the linearisation is defined); distortion: unexcited over excited lines (linear below "
+             f"{TOLERANCE:g}; above it the pose is measured again at half the amplitude and, where the error halves with "
+             "it, the model is judged on the loop extrapolated to zero amplitude: the small-signal limit, where the "
+             "linearisation is defined); distortion: unexcited over excited lines (linear below "
              f"{LINEAR_DISTORTION:g}, and within {TOLERANCE:g} of the small-signal limit where that was measured).", "",
              "| controller | scenario | pose | θ (rad) | status | GM (dB) | GM− (dB) | PM (deg) | DM (ms) | Ms | "
              "bandwidth (Hz) | modes: f (Hz), ζ | distortion | model |",
