@@ -10,6 +10,8 @@ One concept per module, in the order data flows:
 * :mod:`~flexbench.datasheet.margins` — gain, phase and delay margins, Ms, bandwidth;
 * :mod:`~flexbench.datasheet.modes` — closed-loop frequency and damping of each elastic mode;
 * :mod:`~flexbench.datasheet.linear` — the model-based loop (nominal model + a declared linear form);
+* :mod:`~flexbench.datasheet.amplitude` — the model check in the small-signal limit (half the amplitude,
+  extrapolated to zero);
 * :mod:`~flexbench.datasheet.sheet` — every controller x pose, written as md, csv, json and figures.
 """
 
