@@ -262,12 +262,14 @@ def _list_controller(name: str) -> int:
     import textwrap
 
     from .config import field_docs, field_meanings
-    from .controllers import resolve_controller, search_space
+    from .controllers import conditional_ranges, resolve_controller, search_space
 
     cls = resolve_controller(name)
     doc = " ".join((cls.__doc__ or "").strip().split("\n\n")[0].split())
     print(f"{name}: {doc}" if doc else name)
     ranges, meanings = search_space(cls.Params), field_meanings(cls.Params)
+    ranges.update({k: f"{r} when given, in place of {', '.join(rep)}"
+                   for k, (r, rep) in conditional_ranges(cls.Params).items()})
     for fname, tname, default in field_docs(cls.Params):
         print(f"\n  {fname} = {default!r}    ({tname}; search range: {ranges.get(fname, 'not searched')})")
         for line in textwrap.wrap(meanings.get(fname) or "(undocumented)", 96):

@@ -170,3 +170,20 @@ def test_tuning_input_shaping_writes_its_inner_gains(tmp_path):
     assert set(best.params["inner_params"]) == {"kp", "kd", "velocity_cutoff_hz"}
     assert "inner_params = {" in (tmp_path / "t" / "tuned.toml").read_text()
     assert math.isfinite(best.value)
+
+
+def test_a_given_alternative_parameter_is_searched_in_place_of_those_it_replaces():
+    # stochastic with fast_damping (the Panda's and the two-link suite's): the tuner searches the damping
+    # ratio, not q_xi / q_xi_dot, which the parameters refuse beside it (every trial was invalid before)
+    from flexbench.controllers import make_controller
+
+    space = build_space(ControllerSpec("stochastic", (("fast_damping", 0.7),)), None, 7, "x")
+    names = [d.name for d in space.dimensions]
+    assert "fast_damping" in names and "q_xi" not in names and "q_xi_dot" not in names
+    for d in space.dimensions:                        # every corner of the space makes valid parameters
+        for v in (d.range.low, d.range.high):
+            make_controller("stochastic", space.params({**space.start(), d.name: v}))
+    assert space.start()["fast_damping"] == 0.7
+    plain = build_space(ControllerSpec("stochastic", ()), None, 1, "x")
+    assert {"q_xi", "q_xi_dot"} <= {d.name for d in plain.dimensions}
+    assert "fast_damping" not in {d.name for d in plain.dimensions}

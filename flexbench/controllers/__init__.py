@@ -17,8 +17,11 @@ from .base import (
     register,
     registry,
     resolve_controller,
+    conditional_ranges,
     search_space,
+    search_space_of,
     tunable,
+    tunable_if_given,
 )
 from .composite import CompositeController, CompositeParams
 from .feedback_linearization import FeedbackLinearizationController, FeedbackLinearizationParams
@@ -44,6 +47,9 @@ __all__ = [
     "registry",
     "resolve_controller",
     "search_space",
+    "search_space_of",
+    "conditional_ranges",
+    "tunable_if_given",
     "tunable",
     "RigidController",
     "SlowController",

@@ -44,6 +44,9 @@ __all__ = [
     "SearchRange",
     "tunable",
     "search_space",
+    "search_space_of",
+    "conditional_ranges",
+    "tunable_if_given",
     "per_joint_fields",
     "NoParams",
     "register",
@@ -118,9 +121,36 @@ def tunable(default: Any, low: float, high: float, *, log: bool = False, integer
     return dataclasses.field(default=default, metadata={"search": SearchRange(low, high, log, integer)})
 
 
+def tunable_if_given(low: float, high: float, *, replaces: tuple[str, ...] = (), log: bool = False) -> Any:
+    """A dataclass field that defaults to ``None`` (unused); given a value, the tuner searches it in
+    ``[low, high]`` instead of the fields it ``replaces`` (an alternative parametrisation of them)."""
+    return dataclasses.field(default=None, metadata={"search_if_given": SearchRange(low, high, log),
+                                                     "replaces": tuple(replaces)})
+
+
 def search_space(params_cls: type) -> dict[str, SearchRange]:
-    """The declared search ranges of a Params dataclass, ``{field name: SearchRange}`` in field order."""
+    """The declared search ranges of a Params dataclass, ``{field name: SearchRange}`` in field order
+    (without the fields of :func:`tunable_if_given`: see :func:`search_space_of`)."""
     return {f.name: f.metadata["search"] for f in dataclasses.fields(params_cls) if "search" in f.metadata}
+
+
+def search_space_of(params: Any) -> dict[str, SearchRange]:
+    """The search ranges that apply to these parameter values, in field order: the declared ones, where a
+    :func:`tunable_if_given` field that is given replaces the fields it names by its own range."""
+    ranges = search_space(type(params))
+    for f in dataclasses.fields(params):
+        if "search_if_given" in f.metadata and getattr(params, f.name) is not None:
+            for name in f.metadata["replaces"]:
+                ranges.pop(name, None)
+            ranges[f.name] = f.metadata["search_if_given"]
+    order = [f.name for f in dataclasses.fields(params)]
+    return {k: ranges[k] for k in order if k in ranges}
+
+
+def conditional_ranges(params_cls: type) -> dict[str, tuple[SearchRange, tuple[str, ...]]]:
+    """The :func:`tunable_if_given` fields of a Params dataclass: ``{field: (range, fields it replaces)}``."""
+    return {f.name: (f.metadata["search_if_given"], f.metadata["replaces"])
+            for f in dataclasses.fields(params_cls) if "search_if_given" in f.metadata}
 
 
 def per_joint_fields(params_cls: type) -> list[str]:

@@ -27,7 +27,7 @@ from ..errors import IdentificationError, ParameterError
 from ..estimation.ekf import BatchEKF
 from ..estimation.process import RigidInput, RigidShapingProcess
 from ..estimation.shaping import CoupledShapingFilter, ShapingFilter, modal_damping
-from .base import Context, register, tunable
+from .base import Context, register, tunable, tunable_if_given
 from .fast_law import FastWeights, ModalDamping, fast_gain
 from .slow import SlowController, SlowParams, measurement_covariance
 
@@ -106,7 +106,9 @@ class StochasticParams(FastLoopParams):
     q_scale: float = tunable(1.0, 1e-3, 1e4, log=True)
     accel_noise: float = tunable(1e-6, 1e-10, 1e-1, log=True)
     shaping_damping: float = 0.0
-    fast_damping: float | None = None
+    # Given, a damping ratio: searched in 0.05-2 (an overdamped fast loop is allowed) in place of the
+    # two weights it replaces.
+    fast_damping: float | None = tunable_if_given(0.05, 2.0, replaces=("q_xi", "q_xi_dot"), log=True)
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -32,7 +32,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, get_args, get_origin, get_type_hints
 
-from ..controllers.base import SearchRange, make_controller, resolve_controller, search_space
+from ..controllers.base import SearchRange, make_controller, resolve_controller, search_space, search_space_of
 from ..errors import FlexbenchError, ScenarioError
 from ..scenario import ControllerSpec
 
@@ -258,7 +258,10 @@ def build_space(spec: ControllerSpec, table: Mapping[str, Any] | None, n_joints:
     Params = resolve_controller(spec.target).Params
     hints = get_type_hints(Params)
     fields = [f.name for f in dataclasses.fields(Params) if f.init]
-    declared = search_space(Params)
+    try:   # the ranges that apply to the suite's values (a parameter given may replace others' ranges)
+        declared = search_space_of(make_controller(spec.target, spec.param_dict).params)
+    except FlexbenchError:
+        declared = search_space(Params)
     raw_exclude = table.pop("exclude", [])
     nested_exclude = [v for v in raw_exclude if isinstance(v, str) and "." in v] if isinstance(raw_exclude, list) else []
     exclude = _names([v for v in raw_exclude if v not in nested_exclude] if isinstance(raw_exclude, list)
