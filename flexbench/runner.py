@@ -53,13 +53,18 @@ def _results(unit: Task | BatchTask, res) -> list[tuple[Task, Any]]:
     return list(zip(unit.tasks, res))
 
 
-def _run_units(ex, units: list[Task | BatchTask]):
+def _run_units(ex, units: list[Task | BatchTask], modes: tuple[list[ModesTask], dict] | None = None):
     """Run the units on ``ex``; yields ``(task, result)`` per episode, ``(None, None)`` as heartbeats.
     The episodes of a batch whose worker crashed run again one by one, so that the episode that
-    crashes it is the only one marked."""
+    crashes it is the only one marked. ``modes``: eigenvalue analyses ``(jobs, done)`` run on the same
+    workers after the units (one pool, no barrier between the two); each result goes into ``done``
+    by ``(scenario_index, controller_index)``, a pair whose worker failed is left out."""
+    jobs, done = modes if modes is not None else ([], {})
     crashed: list[Task] = []
-    for unit, res in ex.run(work, units):
-        if unit is None:
+    for unit, res in ex.run(work, [*units, *jobs]):
+        if unit is None or isinstance(unit, ModesTask):
+            if unit is not None and not isinstance(res, WorkerCrash):
+                done[unit.scenario_index, unit.controller_index] = res
             yield None, None
         elif isinstance(unit, BatchTask) and isinstance(res, WorkerCrash):
             crashed.extend(unit.tasks)
@@ -78,16 +83,19 @@ def _stamped(pairs):
         yield task, res
 
 
-def _loop_modes(suite: Suite, ex, shaping: dict[int, dict]) -> dict[str, dict[str, dict]]:
-    """Every (scenario, controller) pair's :func:`modes_task` on the executor's workers, in parallel;
-    a pair whose worker failed is computed here (the same function: the result does not depend on
-    where it ran)."""
-    jobs = [ModesTask(suite, si, ci, shaping.get(si)) for si in range(len(suite.scenarios))
-            for ci in range(len(suite.controllers))]
-    done: dict[tuple[int, int], dict] = {}
-    for job, res in ex.run(work, jobs):
-        if job is not None and not isinstance(res, WorkerCrash):
-            done[job.scenario_index, job.controller_index] = res
+def _modes_jobs(suite: Suite, shaping: dict[int, dict]) -> list[ModesTask]:
+    """Every (scenario, controller) pair's eigenvalue analysis, to run after the episodes on their
+    workers, in the reverse of the suite's order: the built-in suites list the classic regulators
+    last, whose analysis is the ERA (four times a Jacobian's work), so it starts early and the short
+    ones fill the end (benchmarks/paper_phases.py)."""
+    return [ModesTask(suite, si, ci, shaping.get(si)) for si in reversed(range(len(suite.scenarios)))
+            for ci in reversed(range(len(suite.controllers)))]
+
+
+def _loop_modes(suite: Suite, done: dict[tuple[int, int], dict], shaping: dict[int, dict]) -> dict[str, dict[str, dict]]:
+    """The eigenvalues of every (scenario, controller) pair in the suite's order, from ``done`` (the
+    workers' :func:`modes_task` results); a pair whose worker failed is computed here (the same
+    function: the result does not depend on where it ran)."""
     return {s.name: {c.name: done[si, ci] if (si, ci) in done else modes_task(ModesTask(suite, si, ci, shaping.get(si)))
                      for ci, c in enumerate(suite.controllers)} for si, s in enumerate(suite.scenarios)}
 
@@ -249,10 +257,14 @@ def run_suite(suite: Suite, out: Path, *, jobs: int = 1, executor: str = "proces
                 _drop_unreadable_series(out, suite, journal)
             for i, sf in shaping.items():
                 rundir.record([save_identification(out, suite.scenarios[i], sf)])
+            # the paper report's eigenvalue analyses run on the episodes' workers, after them
+            paper = report and suite.report == "paper"
+            analysed: dict[tuple[int, int], dict] = {}
             rows, n_run, interrupted = _run_episodes(suite, out, all_tasks, journal, ex, executor, shaping,
-                                                     progress, snapshot_every, batch, rundir)
-            if report and suite.report == "paper" and not interrupted and len(rows) == len(all_tasks):
-                modes = _loop_modes(suite, ex, shaping)
+                                                     progress, snapshot_every, batch, rundir,
+                                                     (_modes_jobs(suite, shaping) if paper else [], analysed))
+            if paper and not interrupted and len(rows) == len(all_tasks):
+                modes = _loop_modes(suite, analysed, shaping)
         except KeyboardInterrupt:
             interrupted, rows, n_run = True, [], 0
             raise
@@ -361,7 +373,8 @@ def _drop_unreadable_series(out: Path, suite: Suite, journal: Journal) -> None:
                 journal.discard(key)
 
 
-def _run_episodes(suite, out, all_tasks, journal, ex, executor, shaping, progress, snapshot_every, batch, rundir):
+def _run_episodes(suite, out, all_tasks, journal, ex, executor, shaping, progress, snapshot_every, batch, rundir,
+                  modes=None):
     todo = [t for t in all_tasks if t.key not in journal]
     meta = {"suite": suite.name, "description": suite.description, "source": suite.source,
             "suite_hash": journal.suite_hash, "seed": suite.seed, "seeds": suite.seeds, "report": suite.report,
@@ -396,9 +409,10 @@ def _run_episodes(suite, out, all_tasks, journal, ex, executor, shaping, progres
             # Local workers write the series themselves: the parent does not unpickle and compress them.
             todo = [dataclasses.replace(t, out_dir=str(out)) for t in todo]
         todo = [dataclasses.replace(t, shaping=shaping.get(t.scenario_index)) for t in todo]
-        for task, res in _run_units(ex, make_batches(todo, batch)):
-            if task is None:                              # a heartbeat
-                report_progress()
+        for task, res in _run_units(ex, make_batches(todo, batch), modes):
+            if task is None:                              # a heartbeat or an eigenvalue analysis
+                if done < total:                          # (the last episode's line is shown once)
+                    report_progress()
                 continue
             if isinstance(res, WorkerCrash):
                 row = crash_row(task, res.message)

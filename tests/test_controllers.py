@@ -26,7 +26,7 @@ from flexbench.analysis import closed_loop_eigenvalues
 from flexbench.arm import ArmOverrides
 from flexbench.controllers import Context, Controller, make_controller, register, registry, resolve_controller
 from flexbench.controllers import base as ctl_base
-from flexbench.controllers.fast_law import FastWeights, fast_closed_loop_poles, fast_gain
+from flexbench.controllers.fast_law import FastWeights, ModalDamping, fast_closed_loop_poles, fast_gain
 from flexbench.controllers.slow_law import SlowLaw as BatchSlowLaw
 from flexbench.controllers.slow_law import check_hurwitz
 from flexbench.errors import ParameterError, RegistryError
@@ -573,6 +573,22 @@ def test_fast_gain_matches_scipy_care(single, two, which, weights):
     poles = fast_closed_loop_poles(A_b, A_a, B, K)
     np.testing.assert_allclose(np.sort_complex(poles), np.sort_complex(np.linalg.eigvals(A - Bf @ K)), rtol=1e-9)
     assert np.all(poles.real < 0)
+
+
+@pytest.mark.parametrize("weights", [FastWeights(1.0, 0.5, 0.01), ModalDamping(0.7, 0.01)])
+@pytest.mark.parametrize("which", ["single", "two"])
+def test_fast_gain_is_python_controls_lqr_bit_for_bit(single, two, which, weights):
+    # fast_gain does python-control's lqr without importing it: the same bits as lqr without slycot
+    control = pytest.importorskip("control")
+    if control.slycot_check():
+        pytest.skip("python-control uses slycot here, not SciPy's Riccati solver")
+    nom = single if which == "single" else two
+    A_b, A_a, B = nom.fast_subsystem(np.zeros(nom.n))
+    n = nom.n
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-A_b, -A_a]])
+    Bf = np.vstack([np.zeros((n, n)), B])
+    K_ref, _, _ = control.lqr(A, Bf, *weights.matrices(A_b, A_a, B))
+    assert np.array_equal(fast_gain(A_b, A_a, B, weights), np.asarray(K_ref))
 
 
 def test_fast_subsystem_single_link_closed_form(single):

@@ -19,8 +19,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import control
 import numpy as np
+import scipy.linalg
 
 from ..errors import ParameterError
 
@@ -144,7 +144,11 @@ class ModalDamping:
 
 
 def fast_gain(A_b: np.ndarray, A_a: np.ndarray, B: np.ndarray, weights: FastWeights | ModalDamping) -> np.ndarray:
-    """LQR gain of the fast subsystem (python-control ``lqr``, continuous algebraic Riccati equation).
+    """LQR gain of the fast subsystem: the stabilising solution X of the continuous algebraic Riccati
+    equation (SciPy's ``solve_continuous_are``) and ``K_f = R^-1 B^T X``, the computation of
+    python-control's ``lqr`` without slycot, bit for bit (tests/test_controllers.py), without
+    importing python-control (its import, with matplotlib and scipy.signal, was a third of the
+    start-up of ``flexbench run``) and the same whether or not slycot is installed.
 
     Parameters
     ----------
@@ -161,8 +165,8 @@ def fast_gain(A_b: np.ndarray, A_a: np.ndarray, B: np.ndarray, weights: FastWeig
     A = np.block([[np.zeros((n, n)), np.eye(n)], [-A_b, -A_a]])
     Bf = np.vstack([np.zeros((n, n)), B])
     Q, R = weights.matrices(A_b, A_a, B)
-    K, _, _ = control.lqr(A, Bf, Q, R)
-    return np.asarray(K)
+    X = scipy.linalg.solve_continuous_are(A, Bf, Q, R)
+    return np.linalg.solve(R, Bf.T @ X)
 
 
 def fast_closed_loop_poles(A_b: np.ndarray, A_a: np.ndarray, B: np.ndarray, K_f: np.ndarray) -> np.ndarray:
