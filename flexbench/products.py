@@ -44,15 +44,8 @@ def finish_run(suite: Suite, out: Path, rows: list[dict], *, record: bool, repor
     :func:`paper_analysis`); ``jobs``: worker processes that save the report's figures (default: the
     machine's cores)."""
     episodes = representative_series(out, rows)
-    # The report first: its figures are saved by forked workers, before the recording's native
-    # threads exist in this process.
-    if report:
-        from .report import write_report
 
-        if suite.report == "paper":
-            paper_analysis(suite, out, modes, identification)
-        write_report(out, suite=suite, rows=rows, episodes=episodes, jobs=jobs)
-    if record:
+    def recording() -> None:
         from .recording import ViewOptions, write_recording
 
         arms = {s.name: runtime_for(s).plant_arm for s in suite.scenarios}
@@ -61,6 +54,17 @@ def finish_run(suite: Suite, out: Path, rows: list[dict], *, record: bool, repor
         write_recording(out / f"{suite.name}.rrd", suite.name, episodes, arms,
                         scenario_order=[s.name for s in suite.scenarios], decimate=decimate,
                         view=ViewOptions(always_shown=mine))
+
+    if report:
+        from .report import write_report
+
+        if suite.report == "paper":
+            paper_analysis(suite, out, modes, identification)
+        # The recording while the report's last figures are saved: by workers forked at its first
+        # figure, before the recording's native threads exist in this process.
+        write_report(out, suite=suite, rows=rows, episodes=episodes, jobs=jobs, meanwhile=recording if record else None)
+    elif record:
+        recording()
 
 
 def paper_analysis(suite: Suite, out: Path, modes: dict, identification: IdentificationResult | None = None) -> dict:

@@ -424,6 +424,19 @@ def test_view_one_scenario_writes_a_recording_of_it(run_dirs, capsys, monkeypatc
     assert "nope" in capsys.readouterr().err
 
 
+def test_the_report_calls_meanwhile_once_after_its_last_figure_is_handed_over(run_dirs, monkeypatch):
+    import flexbench.report.saving as saving
+    from flexbench.report import write_report
+
+    events: list[str] = []
+    submit = saving.Saver.submit
+    monkeypatch.setattr(saving.Saver, "submit", lambda self, d: (events.append("figure"), submit(self, d))[1])
+    # the run's recording is written meanwhile: the workers save the figures of the last drawn
+    write_report(run_dirs / "one", jobs=2, meanwhile=lambda: events.append("meanwhile"))
+    assert events.count("meanwhile") == 1 and events[-1] == "meanwhile" and events.count("figure") >= 2
+    assert (run_dirs / "one" / "report.md").is_file()
+
+
 def test_report_regenerates_without_rerunning(run_dirs):
     d = run_dirs / "one"
     before = json.loads((d / "results.json").read_text())

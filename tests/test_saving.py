@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from flexbench.report.figures import FORMATS, convergence_figure, save
-from flexbench.report.saving import save_all
+from flexbench.report.saving import Saver, save_all
 
 
 def _drawn(k: int):
@@ -33,3 +33,22 @@ def test_a_figure_that_cannot_be_saved_is_returned_as_its_error(tmp_path, jobs):
     res = save_all([_drawn(0)], blocked, jobs=jobs) + save_all([_drawn(1), _drawn(2)], tmp_path / "ok", jobs=jobs)
     assert isinstance(res[0], OSError)
     assert all(isinstance(r, list) and all(Path(p).is_file() for p in r) for r in res[1:])
+
+
+def test_a_saver_writes_each_figure_while_the_next_is_drawn(tmp_path):
+    # submitted one by one (the report hands each figure over as soon as it is drawn), collected in
+    # two rounds from one pool: the same bytes as saved here, in the order submitted
+    here = [save(_drawn(k), tmp_path / "here") for k in range(3)]
+    with Saver(tmp_path / "pool", jobs=2) as saver:
+        saver.submit(_drawn(0))
+        first = saver.results()
+        saver.submit(_drawn(1))
+        saver.submit(_drawn(2))
+        rest = saver.results()
+        assert saver.results() == []
+    there = first + rest
+    assert [[p.name for p in ps] for ps in there] == [[p.name for p in ps] for ps in here]
+    for a, b in zip(here, there):
+        for p, q in zip(a, b):
+            assert p.read_bytes() == q.read_bytes(), q
+

@@ -58,18 +58,21 @@ def metrics_table(aggs: Sequence[dict], scenario: str) -> str:
 
 
 class _Report:
-    """The lines of report.md, and the figures it links: drawn as they are added, saved together
-    (:func:`flexbench.report.saving.save_all`, in parallel) when :meth:`flush` is called."""
+    """The lines of report.md, and the figures it links: drawn as they are added and handed to the
+    workers that save them (:class:`flexbench.report.saving.Saver`) while the next is drawn; their
+    results are collected by :meth:`flush`. :meth:`close` ends the workers."""
 
     #: Figures drawn and not yet saved at most (each holds its data until it is saved).
     PENDING = 32
 
     def __init__(self, out: Path, jobs: int | None = None) -> None:
+        from .saving import Saver
+
         self.out = out
         self.fig_dir = out / "figures"
-        self.jobs = jobs
         self.lines: list[str] = []
-        self._pending: list[tuple[int, str, object]] = []      # (index in lines, label, Drawn)
+        self._saver = Saver(self.fig_dir, jobs)
+        self._pending: list[tuple[int, str]] = []      # (index in lines, label) of the figures submitted
 
     def add(self, *lines: str) -> None:
         self.lines.extend(lines)
@@ -105,23 +108,23 @@ class _Report:
             return
         stem = f"figures/{drawn.name}"
         others = ", ".join(f"[{ext.upper()}]({stem}.{ext})" for ext in FORMATS[1:])
-        self._pending.append((len(self.lines), label, drawn))
+        self._pending.append((len(self.lines), label))
         self.add(f"![{label}]({stem}.png)\n\n*{label}.* {drawn.caption} ({others})\n")
+        self._saver.submit(drawn)
         if len(self._pending) >= self.PENDING:
             self.flush()
 
     def flush(self) -> None:
-        """Save the figures drawn since the last flush; a figure whose saving failed is stated instead."""
-        from .saving import save_all
-
+        """Wait for the figures drawn since the last flush; a figure whose saving failed is stated instead."""
         pending, self._pending = self._pending, []
-        if not pending:
-            return
-        for (i, label, _), res in zip(pending, save_all([d for _, _, d in pending], self.fig_dir, self.jobs)):
+        for (i, label), res in zip(pending, self._saver.results()):
             if isinstance(res, FlexbenchError):
                 raise res
             if isinstance(res, Exception):
                 self.lines[i] = self._missing_line(label, f"drawing failed ({type(res).__name__}: {res})")
+
+    def close(self) -> None:
+        self._saver.close()
 
 
 def _episodes_of(episodes: Sequence, scenario: str, controllers: Sequence[str]) -> list:
@@ -212,7 +215,7 @@ def _growing(rows: Sequence[dict], entries: dict) -> list[str]:
 
 
 def write_report(out: Path, *, suite=None, rows: Sequence[dict] | None = None, episodes: Sequence | None = None,
-                 jobs: int | None = None) -> Path:
+                 jobs: int | None = None, meanwhile: Callable[[], object] | None = None) -> Path:
     """Write ``out/report.md`` and the figures it links (``out/figures/*.png|svg|pdf``).
 
     Parameters
@@ -226,6 +229,8 @@ def write_report(out: Path, *, suite=None, rows: Sequence[dict] | None = None, e
         otherwise.
     jobs : int, optional
         Worker processes that save the figures (default: the machine's cores; 1: in this process).
+    meanwhile : callable, optional
+        Called once every figure is drawn, while the workers save the last ones (the run's recording).
 
     Returns
     -------
@@ -241,6 +246,19 @@ def write_report(out: Path, *, suite=None, rows: Sequence[dict] | None = None, e
     scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
     title = meta.get("suite", out.name)
     rep = _Report(out, jobs)
+    try:
+        _write_sections(rep, out, rows, episodes, meta, aggs, scenarios, title)
+        if meanwhile is not None:
+            meanwhile()
+        rep.flush()
+    finally:
+        rep.close()
+    path = out / "report.md"
+    atomic_write_text(path, "\n".join(rep.lines))
+    return path
+
+
+def _write_sections(rep: _Report, out: Path, rows, episodes, meta, aggs, scenarios, title) -> None:
     rep.add(f"# flexbench report: {title}", "")
     if meta.get("description"):
         rep.add(meta["description"], "")
@@ -275,10 +293,6 @@ def write_report(out: Path, *, suite=None, rows: Sequence[dict] | None = None, e
         _scenario_section(rep, s, rows, aggs, episodes, meta, analysis, figures_per_scenario)
     rep.add("Metrics: docs/results.md. Mean over the finished episodes, ± the 95 % confidence half-width "
             "when there are several seeds.", "")
-    rep.flush()
-    path = out / "report.md"
-    atomic_write_text(path, "\n".join(rep.lines))
-    return path
 
 
 def _paper_section(rep: _Report, rows, episodes, meta, analysis: dict, analysis_problem: str) -> None:
