@@ -59,6 +59,37 @@ def _sorted(lam: np.ndarray) -> np.ndarray:
     return lam[np.lexsort((-lam.imag, -np.round(lam.real, 9)))]
 
 
+def _models_in(obj) -> list[mujoco.MjModel]:
+    """The MuJoCo models that ``obj`` holds, through its attributes and containers (numpy arrays,
+    MjData and plain values are not searched)."""
+    found: list[mujoco.MjModel] = []
+    seen: set[int] = set()
+    todo = [obj]
+    while todo:
+        x = todo.pop()
+        if id(x) in seen or x is None or isinstance(x, (np.ndarray, str, bytes, int, float, complex, mujoco.MjData)):
+            continue
+        seen.add(id(x))
+        if isinstance(x, mujoco.MjModel):
+            found.append(x)
+        elif isinstance(x, dict):
+            todo.extend(x.values())
+        elif isinstance(x, (list, tuple, set, frozenset)):
+            todo.extend(x)
+        else:
+            todo.extend(getattr(x, "__dict__", {}).values())
+            todo.extend(getattr(x, k) for k in getattr(type(x), "__slots__", ()) if hasattr(x, k))
+    return found
+
+
+def _copies_of(controller):
+    """A function returning deep copies of ``controller`` that share its MuJoCo models: a step
+    changes its state (arrays, estimators, MjData) but not the compiled models, whose copying was
+    half the cost of a copy (the Jacobian copies the controller twice per column)."""
+    shared = {id(m): m for m in _models_in(controller)}
+    return lambda: copy.deepcopy(controller, dict(shared))
+
+
 class _RestLoop:
     """The sampled loop of one scenario and controller, settled at rest at the start pose.
 
@@ -178,10 +209,10 @@ def closed_loop_eigenvalues(scenario: Scenario, controller: ControllerSpec, sett
     for _ in range(int(round(settle / plant.dt))):
         one_step(ctrl)
     z0 = np.r_[d.qpos, d.qvel, ctrl.ekf.x[0]]
-    snapshot = copy.deepcopy(ctrl)
+    snapshot = _copies_of(copy.deepcopy(ctrl))
 
     def phi(z: np.ndarray) -> np.ndarray:
-        c = copy.deepcopy(snapshot)
+        c = snapshot()
         d.qpos[:] = z[:nq]
         d.qvel[:] = z[nq:nq + nv]
         d.time = 0.0

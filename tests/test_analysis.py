@@ -106,6 +106,33 @@ def test_era_matches_the_exact_jacobian(name):
     assert era.nonlinearity < 1e-6 and era.drift == 0.0
 
 
+def test_the_jacobians_copies_share_the_models_and_give_the_same_bits(monkeypatch):
+    # The Jacobian steps a copy of the settled controller per column; the copies share its compiled
+    # MuJoCo models (a step does not change them) and copy everything else: the same eigenvalues,
+    # bit for bit, as with whole deep copies.
+    import copy
+
+    import mujoco
+
+    from flexbench import analysis
+
+    spec = ControllerSpec("composite")
+    shared = closed_loop_eigenvalues(SCEN, spec, settle=0.5)
+    copies_of = analysis._copies_of
+    monkeypatch.setattr(analysis, "_copies_of", lambda c: lambda: copy.deepcopy(c))
+    whole = closed_loop_eigenvalues(SCEN, spec, settle=0.5)
+    assert np.array_equal(shared, whole)
+    ctrl = analysis._RestLoop(SCEN, spec, 0.0).controller
+    copies = copies_of(ctrl)
+    a, b = copies(), copies()
+    models = analysis._models_in(ctrl)
+    assert models and all(isinstance(m, mujoco.MjModel) for m in models)
+    assert {id(m) for m in analysis._models_in(a)} == {id(m) for m in models} == {id(m) for m in analysis._models_in(b)}
+    arrays = [k for k, x in vars(ctrl).items() if isinstance(x, np.ndarray)]
+    assert arrays and all(getattr(a, k) is not getattr(ctrl, k) and getattr(a, k) is not getattr(b, k) for k in arrays)
+    assert a.ekf is not ctrl.ekf and a.ekf.x is not b.ekf.x
+
+
 def test_era_matches_an_independently_assembled_linear_loop():
     spec = ControllerSpec(f"{__name__}:LinearMotorPD")
     era = era_eigenvalues(SCEN, spec, settle=0.5, horizon=HORIZON)
