@@ -34,7 +34,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import osqp
 import scipy.linalg
 import scipy.sparse
 
@@ -405,6 +404,8 @@ class MPCController(BatchController):
         self._triu = (rows, cols)
         indptr = np.r_[0, np.cumsum(np.arange(1, m + 1))]
         eye_m = scipy.sparse.identity(m, format="csc")
+        import osqp          # here: a run without this controller does not pay its import (with jinja2)
+
         self.solvers = []
         for b in range(B):
             solver = osqp.OSQP()
