@@ -138,7 +138,8 @@ def _reporter(progress: Callable[..., None] | None, ex, steps: _Steps):
 
     def report(done: int, total: int, failures: int) -> None:
         extra = {"steps": steps.value()} if takes else {}
-        progress(done, total, failures, running=ex.running(), **extra)
+        n, oldest = ex.running()       # the eigenvalue analyses on the same workers are not episodes
+        progress(done, total, failures, running=(min(n, total - done), oldest), **extra)
 
     return report
 

@@ -312,8 +312,14 @@ def test_the_analysis_is_the_same_on_the_workers_as_in_this_process(paper_run, t
     # The eigenvalues run on the executor's workers (in parallel with each other) when there are any,
     # here in the serial fixture: the same bytes (the ERA's SVD pinned to one BLAS thread in both).
     suite, serial = paper_run
-    run_suite(suite, tmp_path / "jobs2", jobs=2, record=False)
+    calls = []
+    run_suite(suite, tmp_path / "jobs2", jobs=2, record=False,
+              progress=lambda done, total, failures, running=(0, 0.0): calls.append((done, total, running[0])))
     assert (tmp_path / "jobs2" / "analysis.json").read_bytes() == (serial / "analysis.json").read_bytes()
+    # they run after the episodes on the same workers: the progress shows the last episode once, and
+    # never counts an analysis as a running episode
+    assert sum(done == total for done, total, _ in calls) == 1 and calls[-1][0] == calls[-1][1]
+    assert all(n <= total - done for done, total, n in calls)
 
 
 def test_analysis_json_stores_numbers_with_units(paper_run):
