@@ -50,7 +50,9 @@ def phases(out: str) -> None:
     import flexbench.report as report
     import flexbench.runner as runner
 
-    for mod, name in [(runner, "identify_suite"), (runner, "_run_episodes"), (runner, "_loop_modes"),
+    # _run_episodes: the episodes and, on the same workers after them, the eigenvalue analyses;
+    # write_report: the figures saved while drawn, and the recording written meanwhile (inside it)
+    for mod, name in [(runner, "identify_suite"), (runner, "_run_episodes"),
                       (products, "paper_analysis"), (report, "write_report"), (recording, "write_recording")]:
         _timed(mod, name)
     cli.main(["run", "paper", "--out", out, "--jobs", "2"])
