@@ -441,6 +441,15 @@ def test_the_report_calls_meanwhile_once_after_its_last_figure_is_handed_over(ru
     write_report(run_dirs / "one", jobs=2, meanwhile=lambda: events.append("meanwhile"))
     assert events.count("meanwhile") == 1 and events[-1] == "meanwhile" and events.count("figure") >= 2
     assert (run_dirs / "one" / "report.md").is_file()
+    # a failure of it is raised once report.md is written, as when it ran after the report
+    (run_dirs / "one" / "report.md").unlink()
+
+    def fails():
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        write_report(run_dirs / "one", jobs=2, meanwhile=fails)
+    assert (run_dirs / "one" / "report.md").is_file()
 
 
 def test_report_regenerates_without_rerunning(run_dirs):

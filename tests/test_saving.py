@@ -35,20 +35,36 @@ def test_a_figure_that_cannot_be_saved_is_returned_as_its_error(tmp_path, jobs):
     assert all(isinstance(r, list) and all(Path(p).is_file() for p in r) for r in res[1:])
 
 
-def test_a_saver_writes_each_figure_while_the_next_is_drawn(tmp_path):
-    # submitted one by one (the report hands each figure over as soon as it is drawn), collected in
-    # two rounds from one pool: the same bytes as saved here, in the order submitted
-    here = [save(_drawn(k), tmp_path / "here") for k in range(3)]
-    with Saver(tmp_path / "pool", jobs=2) as saver:
-        saver.submit(_drawn(0))
-        first = saver.results()
-        saver.submit(_drawn(1))
-        saver.submit(_drawn(2))
-        rest = saver.results()
-        assert saver.results() == []
-    there = first + rest
-    assert [[p.name for p in ps] for ps in there] == [[p.name for p in ps] for ps in here]
-    for a, b in zip(here, there):
-        for p, q in zip(a, b):
-            assert p.read_bytes() == q.read_bytes(), q
+_SAVER = """
+import sys
+from pathlib import Path
+sys.path.insert(0, {tests!r})
+from test_saving import _drawn
+from flexbench.report.saving import Saver
+with Saver(Path({out!r}), jobs=2) as saver:
+    saver.submit(_drawn(0))
+    first = saver.results()
+    saver.submit(_drawn(1))
+    saver.submit(_drawn(2))
+    rest = saver.results()
+    assert saver.results() == []
+print([[p.name for p in ps] for ps in first + rest])
+"""
 
+
+def test_a_saver_writes_each_figure_while_the_next_is_drawn(tmp_path):
+    # Submitted one by one (the report hands each figure over as soon as it is drawn), collected in
+    # two rounds from one pool: the same bytes as saved here, in the order submitted. In a fresh
+    # process, as a run's: in one that has saved figures itself before, the SVG and PDF of a figure
+    # drawn once the pool runs can come out laid out differently (matplotlib state the workers
+    # inherit; seen in this test's first version, run after the others in one process).
+    import subprocess
+    import sys
+
+    code = _SAVER.format(tests=str(Path(__file__).parent), out=str(tmp_path / "pool"))
+    names = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    here = [save(_drawn(k), tmp_path / "here") for k in range(3)]
+    assert names.strip() == str([[p.name for p in ps] for ps in here])
+    for ps in here:
+        for p in ps:
+            assert p.read_bytes() == (tmp_path / "pool" / p.name).read_bytes(), p.name

@@ -246,15 +246,21 @@ def write_report(out: Path, *, suite=None, rows: Sequence[dict] | None = None, e
     scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
     title = meta.get("suite", out.name)
     rep = _Report(out, jobs)
+    failed: Exception | None = None
     try:
         _write_sections(rep, out, rows, episodes, meta, aggs, scenarios, title)
         if meanwhile is not None:
-            meanwhile()
+            try:
+                meanwhile()
+            except Exception as exc:  # noqa: BLE001  (raised once report.md is written, as if called after)
+                failed = exc
         rep.flush()
     finally:
         rep.close()
     path = out / "report.md"
     atomic_write_text(path, "\n".join(rep.lines))
+    if failed is not None:
+        raise failed
     return path
 
 
