@@ -60,8 +60,8 @@ def finish_run(suite: Suite, out: Path, rows: list[dict], *, record: bool, repor
 
         if suite.report == "paper":
             paper_analysis(suite, out, modes, identification)
-        # The recording while the report's last figures are saved: by workers forked at its first
-        # figure, before the recording's native threads exist in this process.
+        # The recording while the report's figures are saved: by workers forked once the last is
+        # drawn, before the recording's native threads exist in this process.
         write_report(out, suite=suite, rows=rows, episodes=episodes, jobs=jobs, meanwhile=recording if record else None)
     elif record:
         recording()

@@ -9,6 +9,7 @@ cannot draw (its input missing or unreadable) is stated in report.md with the re
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -58,21 +59,19 @@ def metrics_table(aggs: Sequence[dict], scenario: str) -> str:
 
 
 class _Report:
-    """The lines of report.md, and the figures it links: drawn as they are added and handed to the
-    workers that save them (:class:`flexbench.report.saving.Saver`) while the next is drawn; their
-    results are collected by :meth:`flush`. :meth:`close` ends the workers."""
+    """The lines of report.md, and the figures it links: drawn as they are added, saved together
+    when :meth:`flush` is called (:class:`flexbench.report.saving.Saver`: its workers forked once the
+    last one is drawn, so that the files are the bytes of the one-process save)."""
 
     #: Figures drawn and not yet saved at most (each holds its data until it is saved).
     PENDING = 32
 
     def __init__(self, out: Path, jobs: int | None = None) -> None:
-        from .saving import Saver
-
         self.out = out
         self.fig_dir = out / "figures"
+        self.jobs = jobs
         self.lines: list[str] = []
-        self._saver = Saver(self.fig_dir, jobs)
-        self._pending: list[tuple[int, str]] = []      # (index in lines, label) of the figures submitted
+        self._pending: list[tuple[int, str, object]] = []      # (index in lines, label, Drawn)
 
     def add(self, *lines: str) -> None:
         self.lines.extend(lines)
@@ -108,23 +107,33 @@ class _Report:
             return
         stem = f"figures/{drawn.name}"
         others = ", ".join(f"[{ext.upper()}]({stem}.{ext})" for ext in FORMATS[1:])
-        self._pending.append((len(self.lines), label))
+        self._pending.append((len(self.lines), label, drawn))
         self.add(f"![{label}]({stem}.png)\n\n*{label}.* {drawn.caption} ({others})\n")
-        self._saver.submit(drawn)
         if len(self._pending) >= self.PENDING:
             self.flush()
 
-    def flush(self) -> None:
-        """Wait for the figures drawn since the last flush; a figure whose saving failed is stated instead."""
+    def flush(self, meanwhile: Callable[[], object] | None = None) -> Exception | None:
+        """Save the figures drawn since the last flush; a figure whose saving failed is stated instead.
+        ``meanwhile`` runs while the workers save them; returns the exception it raised, if any."""
+        from .saving import Saver
+
         pending, self._pending = self._pending, []
-        for (i, label), res in zip(pending, self._saver.results()):
+        failed = None
+        with Saver(self.fig_dir, min(len(pending), self.jobs if self.jobs is not None else os.cpu_count() or 1)) as saver:
+            for _, _, drawn in pending:
+                saver.submit(drawn)
+            if meanwhile is not None:
+                try:
+                    meanwhile()
+                except Exception as exc:  # noqa: BLE001  (raised once report.md is written, as if called after)
+                    failed = exc
+            results = saver.results()
+        for (i, label, _), res in zip(pending, results):
             if isinstance(res, FlexbenchError):
                 raise res
             if isinstance(res, Exception):
                 self.lines[i] = self._missing_line(label, f"drawing failed ({type(res).__name__}: {res})")
-
-    def close(self) -> None:
-        self._saver.close()
+        return failed
 
 
 def _episodes_of(episodes: Sequence, scenario: str, controllers: Sequence[str]) -> list:
@@ -230,7 +239,7 @@ def write_report(out: Path, *, suite=None, rows: Sequence[dict] | None = None, e
     jobs : int, optional
         Worker processes that save the figures (default: the machine's cores; 1: in this process).
     meanwhile : callable, optional
-        Called once every figure is drawn, while the workers save the last ones (the run's recording).
+        Called once every figure is drawn, while the workers save them (the run's recording).
 
     Returns
     -------
@@ -246,17 +255,8 @@ def write_report(out: Path, *, suite=None, rows: Sequence[dict] | None = None, e
     scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
     title = meta.get("suite", out.name)
     rep = _Report(out, jobs)
-    failed: Exception | None = None
-    try:
-        _write_sections(rep, out, rows, episodes, meta, aggs, scenarios, title)
-        if meanwhile is not None:
-            try:
-                meanwhile()
-            except Exception as exc:  # noqa: BLE001  (raised once report.md is written, as if called after)
-                failed = exc
-        rep.flush()
-    finally:
-        rep.close()
+    _write_sections(rep, out, rows, episodes, meta, aggs, scenarios, title)
+    failed = rep.flush(meanwhile)
     path = out / "report.md"
     atomic_write_text(path, "\n".join(rep.lines))
     if failed is not None:
