@@ -53,11 +53,12 @@ print([[p.name for p in ps] for ps in first + rest])
 
 
 def test_a_saver_writes_each_figure_while_the_next_is_drawn(tmp_path):
-    # Submitted one by one (the report hands each figure over as soon as it is drawn), collected in
-    # two rounds from one pool: the same bytes as saved here, in the order submitted. In a fresh
-    # process, as a run's: in one that has saved figures itself before, the SVG and PDF of a figure
-    # drawn once the pool runs can come out laid out differently (matplotlib state the workers
-    # inherit; seen in this test's first version, run after the others in one process).
+    # Submitted one by one, the later ones drawn while the pool runs, collected in two rounds from
+    # one pool: the same bytes as saved here, in the order submitted. In a fresh process: in one that
+    # has saved figures itself before, the SVG and PDF of a figure drawn once the pool runs can come
+    # out laid out differently (matplotlib state; seen in this test's first version, run after the
+    # others in one process, and in 1 of 7 paper runs, which is why the report forks its workers
+    # once its last figure is drawn).
     import subprocess
     import sys
 
