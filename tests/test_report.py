@@ -312,8 +312,14 @@ def test_the_analysis_is_the_same_on_the_workers_as_in_this_process(paper_run, t
     # The eigenvalues run on the executor's workers (in parallel with each other) when there are any,
     # here in the serial fixture: the same bytes (the ERA's SVD pinned to one BLAS thread in both).
     suite, serial = paper_run
-    run_suite(suite, tmp_path / "jobs2", jobs=2, record=False)
+    calls = []
+    run_suite(suite, tmp_path / "jobs2", jobs=2, record=False,
+              progress=lambda done, total, failures, running=(0, 0.0): calls.append((done, total, running[0])))
     assert (tmp_path / "jobs2" / "analysis.json").read_bytes() == (serial / "analysis.json").read_bytes()
+    # they run after the episodes on the same workers: the progress shows the last episode once, and
+    # never counts an analysis as a running episode
+    assert sum(done == total for done, total, _ in calls) == 1 and calls[-1][0] == calls[-1][1]
+    assert all(n <= total - done for done, total, n in calls)
 
 
 def test_analysis_json_stores_numbers_with_units(paper_run):
@@ -422,6 +428,28 @@ def test_view_one_scenario_writes_a_recording_of_it(run_dirs, capsys, monkeypatc
     assert "no display" in capsys.readouterr().out
     assert main(["view", str(run_dirs / "one"), "--scenario", "nope"]) == 2
     assert "nope" in capsys.readouterr().err
+
+
+def test_the_report_calls_meanwhile_once_after_its_last_figure_is_handed_over(run_dirs, monkeypatch):
+    import flexbench.report.saving as saving
+    from flexbench.report import write_report
+
+    events: list[str] = []
+    submit = saving.Saver.submit
+    monkeypatch.setattr(saving.Saver, "submit", lambda self, d: (events.append("figure"), submit(self, d))[1])
+    # the run's recording is written meanwhile: the workers save the figures of the last drawn
+    write_report(run_dirs / "one", jobs=2, meanwhile=lambda: events.append("meanwhile"))
+    assert events.count("meanwhile") == 1 and events[-1] == "meanwhile" and events.count("figure") >= 2
+    assert (run_dirs / "one" / "report.md").is_file()
+    # a failure of it is raised once report.md is written, as when it ran after the report
+    (run_dirs / "one" / "report.md").unlink()
+
+    def fails():
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        write_report(run_dirs / "one", jobs=2, meanwhile=fails)
+    assert (run_dirs / "one" / "report.md").is_file()
 
 
 def test_report_regenerates_without_rerunning(run_dirs):

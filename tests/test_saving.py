@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from flexbench.report.figures import FORMATS, convergence_figure, save
-from flexbench.report.saving import save_all
+from flexbench.report.saving import Saver, save_all
 
 
 def _drawn(k: int):
@@ -33,3 +33,39 @@ def test_a_figure_that_cannot_be_saved_is_returned_as_its_error(tmp_path, jobs):
     res = save_all([_drawn(0)], blocked, jobs=jobs) + save_all([_drawn(1), _drawn(2)], tmp_path / "ok", jobs=jobs)
     assert isinstance(res[0], OSError)
     assert all(isinstance(r, list) and all(Path(p).is_file() for p in r) for r in res[1:])
+
+
+_SAVER = """
+import sys
+from pathlib import Path
+sys.path.insert(0, {tests!r})
+from test_saving import _drawn
+from flexbench.report.saving import Saver
+with Saver(Path({out!r}), jobs=2) as saver:
+    saver.submit(_drawn(0))
+    first = saver.results()
+    saver.submit(_drawn(1))
+    saver.submit(_drawn(2))
+    rest = saver.results()
+    assert saver.results() == []
+print([[p.name for p in ps] for ps in first + rest])
+"""
+
+
+def test_a_saver_writes_each_figure_while_the_next_is_drawn(tmp_path):
+    # Submitted one by one, the later ones drawn while the pool runs, collected in two rounds from
+    # one pool: the same bytes as saved here, in the order submitted. In a fresh process: in one that
+    # has saved figures itself before, the SVG and PDF of a figure drawn once the pool runs can come
+    # out laid out differently (matplotlib state; seen in this test's first version, run after the
+    # others in one process, and in 1 of 7 paper runs, which is why the report forks its workers
+    # once its last figure is drawn).
+    import subprocess
+    import sys
+
+    code = _SAVER.format(tests=str(Path(__file__).parent), out=str(tmp_path / "pool"))
+    names = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    here = [save(_drawn(k), tmp_path / "here") for k in range(3)]
+    assert names.strip() == str([[p.name for p in ps] for ps in here])
+    for ps in here:
+        for p in ps:
+            assert p.read_bytes() == (tmp_path / "pool" / p.name).read_bytes(), p.name

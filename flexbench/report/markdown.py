@@ -9,6 +9,7 @@ cannot draw (its input missing or unreadable) is stated in report.md with the re
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -59,7 +60,8 @@ def metrics_table(aggs: Sequence[dict], scenario: str) -> str:
 
 class _Report:
     """The lines of report.md, and the figures it links: drawn as they are added, saved together
-    (:func:`flexbench.report.saving.save_all`, in parallel) when :meth:`flush` is called."""
+    when :meth:`flush` is called (:class:`flexbench.report.saving.Saver`: its workers forked once the
+    last one is drawn, so that the files are the bytes of the one-process save)."""
 
     #: Figures drawn and not yet saved at most (each holds its data until it is saved).
     PENDING = 32
@@ -110,18 +112,28 @@ class _Report:
         if len(self._pending) >= self.PENDING:
             self.flush()
 
-    def flush(self) -> None:
-        """Save the figures drawn since the last flush; a figure whose saving failed is stated instead."""
-        from .saving import save_all
+    def flush(self, meanwhile: Callable[[], object] | None = None) -> Exception | None:
+        """Save the figures drawn since the last flush; a figure whose saving failed is stated instead.
+        ``meanwhile`` runs while the workers save them; returns the exception it raised, if any."""
+        from .saving import Saver
 
         pending, self._pending = self._pending, []
-        if not pending:
-            return
-        for (i, label, _), res in zip(pending, save_all([d for _, _, d in pending], self.fig_dir, self.jobs)):
+        failed = None
+        with Saver(self.fig_dir, min(len(pending), self.jobs if self.jobs is not None else os.cpu_count() or 1)) as saver:
+            for _, _, drawn in pending:
+                saver.submit(drawn)
+            if meanwhile is not None:
+                try:
+                    meanwhile()
+                except Exception as exc:  # noqa: BLE001  (raised once report.md is written, as if called after)
+                    failed = exc
+            results = saver.results()
+        for (i, label, _), res in zip(pending, results):
             if isinstance(res, FlexbenchError):
                 raise res
             if isinstance(res, Exception):
                 self.lines[i] = self._missing_line(label, f"drawing failed ({type(res).__name__}: {res})")
+        return failed
 
 
 def _episodes_of(episodes: Sequence, scenario: str, controllers: Sequence[str]) -> list:
@@ -212,7 +224,7 @@ def _growing(rows: Sequence[dict], entries: dict) -> list[str]:
 
 
 def write_report(out: Path, *, suite=None, rows: Sequence[dict] | None = None, episodes: Sequence | None = None,
-                 jobs: int | None = None) -> Path:
+                 jobs: int | None = None, meanwhile: Callable[[], object] | None = None) -> Path:
     """Write ``out/report.md`` and the figures it links (``out/figures/*.png|svg|pdf``).
 
     Parameters
@@ -226,6 +238,8 @@ def write_report(out: Path, *, suite=None, rows: Sequence[dict] | None = None, e
         otherwise.
     jobs : int, optional
         Worker processes that save the figures (default: the machine's cores; 1: in this process).
+    meanwhile : callable, optional
+        Called once every figure is drawn, while the workers save them (the run's recording).
 
     Returns
     -------
@@ -241,6 +255,16 @@ def write_report(out: Path, *, suite=None, rows: Sequence[dict] | None = None, e
     scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
     title = meta.get("suite", out.name)
     rep = _Report(out, jobs)
+    _write_sections(rep, out, rows, episodes, meta, aggs, scenarios, title)
+    failed = rep.flush(meanwhile)
+    path = out / "report.md"
+    atomic_write_text(path, "\n".join(rep.lines))
+    if failed is not None:
+        raise failed
+    return path
+
+
+def _write_sections(rep: _Report, out: Path, rows, episodes, meta, aggs, scenarios, title) -> None:
     rep.add(f"# flexbench report: {title}", "")
     if meta.get("description"):
         rep.add(meta["description"], "")
@@ -275,10 +299,6 @@ def write_report(out: Path, *, suite=None, rows: Sequence[dict] | None = None, e
         _scenario_section(rep, s, rows, aggs, episodes, meta, analysis, figures_per_scenario)
     rep.add("Metrics: docs/results.md. Mean over the finished episodes, ± the 95 % confidence half-width "
             "when there are several seeds.", "")
-    rep.flush()
-    path = out / "report.md"
-    atomic_write_text(path, "\n".join(rep.lines))
-    return path
 
 
 def _paper_section(rep: _Report, rows, episodes, meta, analysis: dict, analysis_problem: str) -> None:
