@@ -41,24 +41,24 @@ from pathlib import Path
 sys.path.insert(0, {tests!r})
 from test_saving import _drawn
 from flexbench.report.saving import Saver
+drawn = [_drawn(k) for k in range(3)]        # all drawn before the pool forks, as the report does
 with Saver(Path({out!r}), jobs=2) as saver:
-    saver.submit(_drawn(0))
+    saver.submit(drawn[0])
     first = saver.results()
-    saver.submit(_drawn(1))
-    saver.submit(_drawn(2))
+    saver.submit(drawn[1])
+    saver.submit(drawn[2])
     rest = saver.results()
     assert saver.results() == []
 print([[p.name for p in ps] for ps in first + rest])
 """
 
 
-def test_a_saver_writes_each_figure_while_the_next_is_drawn(tmp_path):
-    # Submitted one by one, the later ones drawn while the pool runs, collected in two rounds from
-    # one pool: the same bytes as saved here, in the order submitted. In a fresh process: in one that
-    # has saved figures itself before, the SVG and PDF of a figure drawn once the pool runs can come
-    # out laid out differently (matplotlib state; seen in this test's first version, run after the
-    # others in one process, and in 1 of 7 paper runs, which is why the report forks its workers
-    # once its last figure is drawn).
+def test_a_saver_collects_its_figures_in_rounds_from_one_pool(tmp_path):
+    # Submitted one by one, collected in two rounds from one pool: the same bytes as saved here, in
+    # the order submitted. Drawn before the first submit (the pool forks then), as the report does: a
+    # figure drawn once the pool runs can come out laid out differently in its SVG and PDF
+    # (matplotlib state; this test's earlier version, which drew the later figures after the fork,
+    # failed so in a full test run, and 1 of 7 paper runs did).
     import subprocess
     import sys
 

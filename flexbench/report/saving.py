@@ -1,6 +1,6 @@
 """Drawn figures saved side by side: each figure's files (:func:`flexbench.report.figures.save`: PNG,
-SVG and PDF) written in a worker process of a small local pool, several figures at once, while the
-caller draws the next (:class:`Saver`).
+SVG and PDF) written in a worker process of a small local pool, several figures at once
+(:class:`Saver`).
 
 Saving is most of a figure's cost (laying it out and rendering it three times, the PDF's font
 subsetting); drawing it (making its artists and caption) is cheap and stays with the caller, which
@@ -27,9 +27,11 @@ def _save_pickled(blob: bytes, fig_dir: str) -> list[Path]:
 
 
 class Saver:
-    """Figures saved while the caller draws the next: :meth:`submit` hands each drawn figure to a
-    worker of a pool started at the first one, :meth:`results` waits for them. A context manager
-    (its pool ends with it).
+    """Drawn figures saved by a pool of workers: :meth:`submit` hands each to a worker of a pool
+    started at the first one, :meth:`results` waits for them. A context manager (its pool ends with
+    it). Draw the figures before the first :meth:`submit`: one drawn after the pool has forked can be
+    laid out differently in its SVG and PDF (matplotlib's per-process state; seen in 1 of 7 paper
+    runs), so its bytes would depend on the timing.
 
     Parameters
     ----------
