@@ -187,3 +187,11 @@ def test_a_given_alternative_parameter_is_searched_in_place_of_those_it_replaces
     plain = build_space(ControllerSpec("stochastic", ()), None, 1, "x")
     assert {"q_xi", "q_xi_dot"} <= {d.name for d in plain.dimensions}
     assert "fast_damping" not in {d.name for d in plain.dimensions}
+    # given by the [tune] table instead of the suite: fixed there, or searched in the table's range
+    fixed = {d.name for d in build_space(ControllerSpec("stochastic", ()), {"fast_damping": 0.7}, 1, "x").dimensions}
+    assert not {"fast_damping", "q_xi", "q_xi_dot"} & fixed
+    ranged = build_space(ControllerSpec("stochastic", ()), {"fast_damping": {"low": 0.3, "high": 1.0}}, 1, "x")
+    assert [(d.range.low, d.range.high) for d in ranged.dimensions if d.name == "fast_damping"] == [(0.3, 1.0)]
+    assert not {"q_xi", "q_xi_dot"} & {d.name for d in ranged.dimensions}
+    # a replaced field the table excludes is no error
+    build_space(ControllerSpec("stochastic", (("fast_damping", 0.7),)), {"exclude": ["q_xi"]}, 1, "x")

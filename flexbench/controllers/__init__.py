@@ -19,7 +19,6 @@ from .base import (
     resolve_controller,
     conditional_ranges,
     search_space,
-    search_space_of,
     tunable,
     tunable_if_given,
 )
@@ -47,7 +46,6 @@ __all__ = [
     "registry",
     "resolve_controller",
     "search_space",
-    "search_space_of",
     "conditional_ranges",
     "tunable_if_given",
     "tunable",

@@ -44,7 +44,6 @@ __all__ = [
     "SearchRange",
     "tunable",
     "search_space",
-    "search_space_of",
     "conditional_ranges",
     "tunable_if_given",
     "per_joint_fields",
@@ -130,21 +129,8 @@ def tunable_if_given(low: float, high: float, *, replaces: tuple[str, ...] = (),
 
 def search_space(params_cls: type) -> dict[str, SearchRange]:
     """The declared search ranges of a Params dataclass, ``{field name: SearchRange}`` in field order
-    (without the fields of :func:`tunable_if_given`: see :func:`search_space_of`)."""
+    (without the fields of :func:`tunable_if_given`: see :func:`conditional_ranges`)."""
     return {f.name: f.metadata["search"] for f in dataclasses.fields(params_cls) if "search" in f.metadata}
-
-
-def search_space_of(params: Any) -> dict[str, SearchRange]:
-    """The search ranges that apply to these parameter values, in field order: the declared ones, where a
-    :func:`tunable_if_given` field that is given replaces the fields it names by its own range."""
-    ranges = search_space(type(params))
-    for f in dataclasses.fields(params):
-        if "search_if_given" in f.metadata and getattr(params, f.name) is not None:
-            for name in f.metadata["replaces"]:
-                ranges.pop(name, None)
-            ranges[f.name] = f.metadata["search_if_given"]
-    order = [f.name for f in dataclasses.fields(params)]
-    return {k: ranges[k] for k in order if k in ranges}
 
 
 def conditional_ranges(params_cls: type) -> dict[str, tuple[SearchRange, tuple[str, ...]]]:

@@ -32,7 +32,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, get_args, get_origin, get_type_hints
 
-from ..controllers.base import SearchRange, make_controller, resolve_controller, search_space, search_space_of
+from ..controllers.base import (SearchRange, conditional_ranges, make_controller, resolve_controller,
+                               search_space)
 from ..errors import FlexbenchError, ScenarioError
 from ..scenario import ControllerSpec
 
@@ -258,10 +259,8 @@ def build_space(spec: ControllerSpec, table: Mapping[str, Any] | None, n_joints:
     Params = resolve_controller(spec.target).Params
     hints = get_type_hints(Params)
     fields = [f.name for f in dataclasses.fields(Params) if f.init]
-    try:   # the ranges that apply to the suite's values (a parameter given may replace others' ranges)
-        declared = search_space_of(make_controller(spec.target, spec.param_dict).params)
-    except FlexbenchError:
-        declared = search_space(Params)
+    declared = search_space(Params)
+    alternatives = conditional_ranges(Params)
     raw_exclude = table.pop("exclude", [])
     nested_exclude = [v for v in raw_exclude if isinstance(v, str) and "." in v] if isinstance(raw_exclude, list) else []
     exclude = _names([v for v in raw_exclude if v not in nested_exclude] if isinstance(raw_exclude, list)
@@ -281,11 +280,25 @@ def build_space(spec: ControllerSpec, table: Mapping[str, Any] | None, n_joints:
                 raise ScenarioError(f"{where}: {key}: not a numeric parameter; it cannot be searched "
                                     "(fix a value instead)")
             integer = _accepts(hints[key], int) and not _accepts(hints[key], float)
-            ranges[key] = _range(value, key, declared.get(key), integer, where)
+            ranges[key] = _range(value, key, declared.get(key) or alternatives.get(key, (None,))[0], integer, where)
         elif value is False and not _accepts(hints[key], bool):
             exclude.append(key)
         else:
             fixed[key] = value
+    try:    # the values every trial starts from: the suite's and the table's fixed ones
+        ctrl, rejected = make_controller(spec.target, {**spec.param_dict, **fixed}), None
+    except FlexbenchError as exc:
+        ctrl, rejected = None, exc
+    current = ctrl.params if ctrl is not None else None
+    # A given alternative (a value, or a range of the table) is searched in place of the fields it
+    # replaces (controllers.base.tunable_if_given), unless the table names those itself.
+    for key, (rng, replaces) in alternatives.items():
+        if key in ranges or (current is not None and getattr(current, key) is not None):
+            for other in replaces:
+                if other not in table and other not in exclude:
+                    ranges.pop(other, None)
+            if key not in fixed:
+                ranges.setdefault(key, rng)
     for key in exclude:
         if key not in ranges:
             raise ScenarioError(f"{where}: {key} is not searched (it has no range), so it cannot be excluded")
@@ -299,7 +312,8 @@ def build_space(spec: ControllerSpec, table: Mapping[str, Any] | None, n_joints:
             raise ScenarioError(f"{where}: per_joint: {key} takes one value, not one per joint")
     if fixed:
         try:
-            ctrl = make_controller(spec.target, {**spec.param_dict, **fixed})
+            if rejected is not None:
+                raise rejected
             for n, dt, steps in setups:
                 ctrl.check_setup(n, dt, steps)
         except FlexbenchError as exc:
@@ -314,10 +328,6 @@ def build_space(spec: ControllerSpec, table: Mapping[str, Any] | None, n_joints:
             dims.append(Dimension(key, key, None, ranges[key]))
     # Every parameter is searched, a wrapped controller's too (its declared ranges), unless its table
     # is fixed here or its fields are excluded by name (exclude = ["inner_params.kp"]).
-    try:
-        current = make_controller(spec.target, {**spec.param_dict, **fixed}).params
-    except FlexbenchError:
-        current = None
     for table_key, inner in (wrapped_tables(current) if current is not None else {}).items():
         if table_key in fixed:
             continue
